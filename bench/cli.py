@@ -1,0 +1,50 @@
+"""The `northbench` command: one entry point, one subcommand per job.
+
+Subcommands import their modules lazily so that `northbench decode` does not pay for
+rerun-sdk and numpy start-up, and so a broken optional part cannot break the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Callable
+
+from bench.errors import BenchError
+
+# subcommand -> (module, one-line help); each module exposes main(argv) -> int.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("bench.run.cli", "run a test plan against the units on the table"),
+    "calibrate": ("bench.calibrate_cli", "estimate eta and mu, optionally write and verify"),
+    "emulate": ("bench.emulator.cli", "start the emulated north finder(s) and rate table"),
+    "decode": ("protocol.decode", "decode a serial capture or raw dump to JSON lines"),
+    "results": ("bench.db.cli", "list or export results from the results database"),
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="northbench",
+        description="Hardware-in-the-loop bench for the all-attitude gyro north finder.",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (_, summary) in SUBCOMMANDS.items():
+        commands.add_parser(name, help=summary, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    parsed, rest = _parser().parse_known_args(args[:1])
+    module_name, _ = SUBCOMMANDS[parsed.command]
+    sub_main: Callable[[list[str]], int] = importlib.import_module(module_name).main
+    try:
+        return sub_main(args[1:] + rest)
+    except BenchError as exc:
+        print(f"northbench {parsed.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
