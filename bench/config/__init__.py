@@ -1,0 +1,1 @@
+"""Validated configuration files: station, plan, rate-table map and unit profile."""
