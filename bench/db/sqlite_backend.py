@@ -1,0 +1,52 @@
+"""SQLite through the standard library: the default database of a single station."""
+
+from __future__ import annotations
+
+import contextlib
+import sqlite3
+from collections.abc import Iterator
+from pathlib import Path
+
+from bench.db.backend import Backend, ResultsDBError, one_line
+
+# A second process (a `northbench results` query during a run) may hold the file briefly.
+BUSY_TIMEOUT_S = 10.0
+
+
+class SqliteBackend(Backend):
+    dialect = "sqlite"
+
+    @classmethod
+    def connect(cls, path: Path) -> SqliteBackend:
+        # isolation_level=None: autocommit, so that transactions are exactly the explicit ones.
+        try:
+            connection = sqlite3.connect(path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        except sqlite3.Error as exc:
+            raise ResultsDBError(one_line(str(exc))) from exc
+        backend = cls(connection, sqlite3.Error)
+        try:
+            # Foreign keys are off in SQLite unless every connection asks for them.
+            backend.execute("PRAGMA foreign_keys = ON")
+            # WAL lets readers query while a run writes; synchronous stays FULL, so a committed
+            # measurement survives a crash of the bench or of the machine.
+            backend.query("PRAGMA journal_mode = WAL")
+        except BaseException:
+            backend.close()
+            raise
+        return backend
+
+    @contextlib.contextmanager
+    def transaction(self) -> Iterator[None]:
+        # IMMEDIATE takes the write lock now, so two writers wait instead of deadlocking later.
+        self.execute("BEGIN IMMEDIATE")
+        try:
+            yield
+        except BaseException:
+            with self.translated_errors():
+                self._connection.rollback()
+            raise
+        with self.translated_errors():
+            self._connection.commit()
+
+    def lock_schema(self) -> None:
+        """Nothing to do: the transaction's BEGIN IMMEDIATE already holds the write lock."""
