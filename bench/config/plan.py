@@ -1,0 +1,224 @@
+"""The plan file: what an acceptance or calibration run does, and what passes.
+
+    schema = "northbench.plan/1"
+    name = "quick"
+    description = "smoke test"
+    sample_s = 20                  # per position, instrument seconds (the unit's default: 50)
+    repeats = 1
+    settle_s = 1                   # wait after IN_POSITION before MEASURE
+    steps = ["power_on", "self_test", "orientations"]
+    orientations = [{azimuth_deg = 0}, {azimuth_deg = 45, pitch_deg = 5, roll_deg = -5}]
+    [grid]                         # headings times tilts, appended after `orientations`
+    headings_deg = [90, 180, 270]
+    tilts = [{pitch_deg = 0, roll_deg = 0}]
+    [motion]                       # needed by the "motion" step: expect MOTION
+    rate_dps = 5.0
+    sample_s = 20
+    [tilt_alarm]                   # needed by the "tilt_alarm" step: expect TILT_EXCEEDED
+    pitch_deg = 20.0
+    [latitude_range]               # needed by the "latitude_range" step: expect PARAM_RANGE
+    latitude_deg = 95.0
+    [limits]                       # pass/fail limits; defaults are the unit's acceptance spec
+    [unit_spec]                    # nominal error sources behind each predicted error
+
+Angles are the table's commanded 3-2-1 Euler angles in degrees, times instrument seconds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, PrivateAttr, ValidationInfo, field_validator
+from pydantic_core import PydanticCustomError
+
+from bench.config.loader import StrictModel, load_toml
+
+UNIT_DEFAULT_SAMPLE_S = 50.0
+"""ICD A.5: the unit's default sample time per position."""
+TILT_ALARM_DEG = 15.0
+"""ICD A.5: beyond this pitch or roll the unit flags TILT_EXCEEDED (exactly 15 is valid)."""
+UNIT_LATITUDE_LIMIT_DEG = 80.0
+"""ICD A.3: SET_LATITUDE accepts -80..80."""
+
+StepName = Literal[
+    "power_on", "self_test", "latitude_range", "orientations", "motion", "tilt_alarm"
+]
+Heading = Annotated[float, Field(ge=0, lt=360)]
+TableTilt = Annotated[float, Field(ge=-30, le=30)]  # ICD part B: pitch and roll travel
+SampleSeconds = Annotated[float, Field(ge=1, le=600)]  # ICD A.3: MEASURE 1000..600000 ms
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+class Orientation(StrictModel):
+    azimuth_deg: Heading
+    pitch_deg: TableTilt = 0.0
+    roll_deg: TableTilt = 0.0
+
+    @property
+    def is_level(self) -> bool:
+        return self.pitch_deg == 0 and self.roll_deg == 0
+
+
+class Tilt(StrictModel):
+    pitch_deg: TableTilt = 0.0
+    roll_deg: TableTilt = 0.0
+
+
+class Grid(StrictModel):
+    headings_deg: list[Heading] = Field(min_length=1)
+    tilts: list[Tilt] = Field(default_factory=lambda: [Tilt()], min_length=1)
+
+    def expand(self) -> list[Orientation]:
+        """Every heading with every tilt: headings in the outer loop, tilts in the inner."""
+        return [
+            Orientation(azimuth_deg=heading, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg)
+            for heading in self.headings_deg
+            for tilt in self.tilts
+        ]
+
+
+class MotionStep(StrictModel):
+    """Spin the table during a measurement: the result must be flagged MOTION, not VALID."""
+
+    rate_dps: float = Field(ge=-100, le=100)  # ICD part B: RATE mode range
+    sample_s: SampleSeconds
+
+    @field_validator("rate_dps")
+    @classmethod
+    def _moves(cls, rate_dps: float) -> float:
+        if rate_dps == 0:
+            raise PydanticCustomError("zero_rate", "must not be 0: the table would not move")
+        return rate_dps
+
+
+class TiltAlarmStep(StrictModel):
+    """Tilt past the alarm limit: the result must be flagged TILT_EXCEEDED, not VALID."""
+
+    azimuth_deg: Heading = 0.0
+    pitch_deg: TableTilt = 0.0
+    roll_deg: TableTilt = 0.0
+
+    @field_validator("roll_deg")
+    @classmethod
+    def _beyond_alarm(cls, roll_deg: float, info: ValidationInfo) -> float:
+        pitch_deg = info.data.get("pitch_deg", 0.0)
+        if max(abs(pitch_deg), abs(roll_deg)) <= TILT_ALARM_DEG:
+            raise PydanticCustomError(
+                "tilt_not_beyond_alarm",
+                "pitch_deg or roll_deg must exceed {limit} degrees in magnitude",
+                {"limit": TILT_ALARM_DEG},
+            )
+        return roll_deg
+
+
+class LatitudeRangeStep(StrictModel):
+    """Send a latitude the unit must refuse with NAK PARAM_RANGE."""
+
+    latitude_deg: float = Field(allow_inf_nan=False)
+
+    @field_validator("latitude_deg")
+    @classmethod
+    def _outside_unit_range(cls, latitude_deg: float) -> float:
+        if abs(latitude_deg) <= UNIT_LATITUDE_LIMIT_DEG:
+            raise PydanticCustomError(
+                "latitude_in_range",
+                "must be outside -{limit}..{limit}, where the unit refuses it",
+                {"limit": UNIT_LATITUDE_LIMIT_DEG},
+            )
+        return latitude_deg
+
+
+class Limits(StrictModel):
+    """Pass/fail limits; the defaults are the unit's acceptance specification."""
+
+    azimuth_rms_deg: Positive = 0.1
+    azimuth_max_abs_deg: Positive = 0.3
+    azimuth_mean_deg: Positive = 0.1
+    pitch_max_abs_deg: Positive = 0.05
+    roll_max_abs_deg: Positive = 0.05
+    time_to_first_north_s: Positive = 180.0  # ICD A.5
+    firmware_arithmetic_deg: Positive = 0.001
+    # Confidence of the chi-square upper bound on the RMS: a run whose RMS estimate passes but
+    # whose bound does not is marginal.
+    rms_confidence: float = Field(default=0.90, gt=0, lt=1)
+
+
+class UnitSpec(StrictModel):
+    """The unit's nominal residual errors, from which each orientation's error is predicted."""
+
+    residual_drift_x_dph: NonNegative = 0.005
+    residual_drift_y_dph: NonNegative = 0.005
+    eta_residual_deg: NonNegative = 0.005
+    latitude_error_deg: NonNegative = 0.01
+    accel_bias_residual_g: NonNegative = 1e-4
+    arw_dpsh: NonNegative = 0.001
+    """Angle random walk, deg/sqrt(h)."""
+
+
+# Steps that read a section of their own name.
+_STEPS_WITH_SECTION = ("motion", "tilt_alarm", "latitude_range")
+
+
+class Plan(StrictModel):
+    schema_: Literal["northbench.plan/1"] = Field(alias="schema")
+    name: str = Field(min_length=1)
+    description: str = ""
+    sample_s: SampleSeconds = UNIT_DEFAULT_SAMPLE_S
+    repeats: int = Field(default=1, ge=1, le=1000)
+    settle_s: float = Field(default=1.0, ge=0, le=600)
+    orientations: list[Orientation] = Field(default_factory=list)
+    grid: Grid | None = None
+    motion: MotionStep | None = None
+    tilt_alarm: TiltAlarmStep | None = None
+    latitude_range: LatitudeRangeStep | None = None
+    limits: Limits = Limits()
+    unit_spec: UnitSpec = UnitSpec()
+    # Last, so that its validator sees every section it depends on.
+    steps: list[StepName] = Field(min_length=1)
+
+    _sha256: str = PrivateAttr(default="")
+
+    @field_validator("steps")
+    @classmethod
+    def _steps_have_what_they_need(cls, steps: list[str], info: ValidationInfo) -> list[str]:
+        if len(set(steps)) != len(steps):
+            raise PydanticCustomError("duplicate_step", "each step may appear only once")
+        for step in _STEPS_WITH_SECTION:
+            if step in steps and info.data.get(step) is None:
+                raise PydanticCustomError(
+                    "missing_section", "step '{step}' needs a [{step}] section", {"step": step}
+                )
+        has_orientations = info.data.get("orientations") or info.data.get("grid")
+        if "orientations" in steps and not has_orientations:
+            raise PydanticCustomError(
+                "no_orientations", "step 'orientations' needs `orientations` or a [grid]"
+            )
+        return steps
+
+    @property
+    def sha256(self) -> str:
+        """Hex SHA-256 of the plan file's bytes (empty for a plan not read by load_plan)."""
+        return self._sha256
+
+    @property
+    def sample_ms(self) -> int:
+        """`sample_s` as MEASURE's sample_ms."""
+        return round(self.sample_s * 1000)
+
+    def orientation_list(self) -> list[Orientation]:
+        """The explicit orientations, then the grid's, in file order."""
+        return [*self.orientations, *(self.grid.expand() if self.grid else [])]
+
+    def level_only(self) -> list[Orientation]:
+        """The orientations with zero tilt: all a table without tilt axes can reach."""
+        return [orientation for orientation in self.orientation_list() if orientation.is_level]
+
+
+def load_plan(path: Path) -> Plan:
+    """Read and validate a plan file, remembering the SHA-256 of its bytes for the report."""
+    plan = load_toml(path, Plan)
+    plan._sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+    return plan
