@@ -13,6 +13,7 @@ from typing import Any, TypeVar
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from bench.errors import BadInput
+from bench.safe_names import printable
 
 ModelT = TypeVar("ModelT", bound=BaseModel)
 
@@ -26,7 +27,8 @@ class StrictModel(BaseModel):
 def describe_validation_error(source: str, error: ValidationError) -> str:
     """The first error of a validation as `source: key.path: message (value: ...)`."""
     first = error.errors()[0]
-    location = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    # A key is data from the file: escaped, so a newline in it cannot make a second line.
+    location = ".".join(printable(str(part)) for part in first["loc"]) or "(top level)"
     message = first["msg"]
     if first["type"] == "extra_forbidden":
         message = "unknown key"
@@ -45,6 +47,8 @@ def read_toml(path: Path) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise BadInput(f"{path}: malformed TOML: {exc}") from None
+    except RecursionError:
+        raise BadInput(f"{path}: malformed TOML: nested too deeply") from None
 
 
 def validate(source: str, data: Any, model: type[ModelT]) -> ModelT:
