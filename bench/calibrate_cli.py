@@ -1,0 +1,181 @@
+"""`northbench calibrate [PLAN] [options] [--write] [--verify]`: eta and mu for one unit.
+
+The calibration plan is run like any plan (same connection, journal and report); its RAW
+data then go to the estimator, the result to calibration.json and the database. `--write`
+stores it in the unit (SET_CAL, read back with GET_CAL, crc32 checked); `--verify` then runs
+the acceptance plan and puts its azimuth errors beside the calibration run's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench import calibration as cal
+from bench.errors import BadInput, RunAborted
+from bench.run import evaluate
+from bench.run.checks import error_statistics
+from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
+from bench.run.session import Bench, RunOptions, resolved_station, run_session, started_emulator
+
+CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
+# Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
+FALLBACK_ACCEL_NOISE_G = 5e-5
+CHANNELS = ("gx_dph", "gy_dph", "ax_g", "ay_g")
+
+
+def sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.ChannelSigmas:
+    """1-sigma of one position mean per channel: from the unit's own 1 Hz samples if it
+    reported them (the median over all positions of std / sqrt(n)), else the plan's spec."""
+    per_channel: dict[str, list[float]] = {channel: [] for channel in CHANNELS}
+    for record in records:
+        for position in record["raw"]:
+            spread = position.get("sample_std")
+            if spread:
+                for channel in CHANNELS:
+                    per_channel[channel].append(spread[channel] / math.sqrt(position["samples"]))
+    if all(per_channel.values()):
+        return cal.ChannelSigmas(**{c: float(np.median(v)) for c, v in per_channel.items()})
+    gyro = plan.unit_spec.arw_dpsh * 60.0 / math.sqrt(plan.sample_s)
+    accel = FALLBACK_ACCEL_NOISE_G / math.sqrt(plan.sample_s)
+    return cal.ChannelSigmas(gyro, gyro, accel, accel)
+
+
+def observations(
+    records: Sequence[Mapping[str, Any]], sigmas: cal.ChannelSigmas, latitude: float
+) -> list[cal.CalibrationObservation]:
+    return [
+        cal.CalibrationObservation(
+            raw=evaluate.raw_means(record["raw"]),
+            azimuth_deg=record["truth"]["azimuth_deg"],
+            pitch_deg=record["truth"]["pitch_deg"],
+            roll_deg=record["truth"]["roll_deg"],
+            latitude_deg=latitude,
+            sigma=sigmas,
+        )
+        for record in records
+    ]
+
+
+def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
+    """Run the plan, estimate, optionally write; returns calibration.json's content."""
+    sequencer = bench.sequencer
+    sequencer.run()
+    if len(sequencer.sessions) != 1:
+        raise BadInput("calibrate: one unit at a time (--units 1, one --instrument)")
+    session = sequencer.sessions[0]
+    unit = sequencer.unit(session.slot)
+    records = [m for m in unit.measurements if m["step"] == "orientation" and m["raw"]]
+    if not records:
+        raise RunAborted("calibrate: no RAW data was collected")
+    sigmas = sample_sigmas(records, bench.plan)
+    try:
+        result = cal.estimate_calibration(observations(records, sigmas, bench.station.latitude_deg))
+    except cal.GeometryError as exc:
+        raise BadInput(f"plan {bench.plan.name!r}: orientations: {exc}") from None
+    document: dict[str, Any] = {
+        "serial": unit.serial,
+        "run_id": sequencer.state.header["run_id"],
+        **result.as_dict(),
+        "channel_sigmas": {c: getattr(sigmas, c) for c in CHANNELS},
+        "calibration_before": records[-1]["calibration"],
+        "written": None,
+    }
+    if not result.eta_separable:
+        document["refused"] = result.message
+    elif write:
+        document["written"] = session.driver.write_calibration(
+            result.eta_deg.value, result.mu_deg.value
+        )
+        sequencer.unit_event(
+            session.slot, "calibration", f"written and verified: {document['written']}"
+        )
+    return document
+
+
+def azimuth_summary(report: Mapping[str, Any]) -> dict[str, Any]:
+    errors = [
+        m["error"]["azimuth_deg"]
+        for m in report["units"][0]["measurements"]
+        if m["step"] == "orientation" and m["error"]["azimuth_deg"] is not None
+    ]
+    return {
+        "run_id": report["run_id"],
+        "verdict": report["verdict"],
+        "errors_deg": errors,
+        **error_statistics(errors, 0.9).as_dict(),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _Parser(prog="northbench calibrate", description=__doc__)
+    parser.add_argument("plan", nargs="?", type=Path, default=CALIBRATION_PLAN)
+    parser.add_argument("--write", action="store_true", help="store eta and mu in the unit")
+    parser.add_argument("--verify", action="store_true", help="then run the acceptance plan")
+    parser.add_argument("--verify-plan", type=Path, default=DEFAULT_PLAN)
+    add_station_options(parser)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.verify and not args.write:
+        raise BadInput("--verify: needs --write (nothing new to verify)")
+    options: RunOptions = options_from(args, args.plan)
+    with contextlib.ExitStack() as stack:
+        if options.emulate and args.verify:
+            # One emulator for both runs: the unit keeps the calibration written to it.
+            station = resolved_station(options)
+            options.emulator = stack.enter_context(started_emulator(options, station))
+        return calibrate_and_verify(args, options)
+
+
+def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
+    document: dict[str, Any] = {}
+
+    def work(bench: Bench) -> None:
+        document.update(calibrate(bench, args.write))
+        (bench.run_dir / "calibration.json").write_text(json.dumps(document, indent=2) + "\n")
+
+    report, run_dir = run_session("calibrate", options, work)
+    from bench.db.store import open_results_db
+
+    db = open_results_db(options.db_url or options.out_dir / "results.sqlite")
+    db.record_calibration(
+        report["run_id"],
+        document["serial"],
+        {
+            **document,
+            "sigma": {"eta_deg": document["eta_sigma_deg"], "mu_deg": document["mu_sigma_deg"]},
+            "crlb": {"eta_deg": document["eta_crlb_deg"], "mu_deg": document["mu_crlb_deg"]},
+            "crc32": (document["written"] or {}).get("crc32"),
+        },
+        written=bool(document["written"]),
+    )
+    db.close()
+    print(
+        f"eta {document['eta_deg']} +- {document['eta_sigma_deg']} deg "
+        f"(bound {document['eta_crlb_deg']}), mu {document['mu_deg']} +- "
+        f"{document['mu_sigma_deg']} deg"
+    )
+    if "refused" in document:
+        print(f"eta not estimated: {document['refused']}", file=sys.stderr)
+    status = finish(report, run_dir)
+    if args.verify:
+        verify_options = dataclasses.replace(options, plan_path=args.verify_plan)
+        after, verify_dir = run_session("run", verify_options, lambda bench: bench.sequencer.run())
+        document["verify"] = {"before": azimuth_summary(report), "after": azimuth_summary(after)}
+        (run_dir / "calibration.json").write_text(json.dumps(document, indent=2) + "\n")
+        print(
+            f"azimuth RMS before {document['verify']['before']['rms']:.4f} deg, "
+            f"after {document['verify']['after']['rms']:.4f} deg"
+        )
+        status = finish(after, verify_dir)
+    if "refused" in document:
+        return 2
+    return status

@@ -1,0 +1,1 @@
+"""The scripted bench run: sequencing, evaluation, checks, journal and resume."""

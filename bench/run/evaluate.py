@@ -1,0 +1,112 @@
+"""Judge one measurement: its truth, the bench's own recomputation and the predicted error.
+
+Every number the verdict rests on is made here from four inputs the bench observed: the
+table's read-back angles, the unit's RESULT, its RAW means and the calibration in effect.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from bench import attitude, model
+
+ANGLE_KEYS = ("azimuth_deg", "pitch_deg", "roll_deg")
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Where a unit sits: the table's surveyed north offset and the unit's slot offset."""
+
+    north_offset_deg: float
+    slot_offset_deg: float
+    latitude_deg: float
+
+
+def wrap_half_open(angle_deg: float) -> float:
+    """An angle difference in (-180, 180], the report's convention for azimuth errors."""
+    return 180.0 - math.fmod(math.fmod(180.0 - angle_deg, 360.0) + 360.0, 360.0)
+
+
+def angles(azimuth: float, pitch: float, roll: float) -> dict[str, float]:
+    return {"azimuth_deg": float(azimuth), "pitch_deg": float(pitch), "roll_deg": float(roll)}
+
+
+def truth_attitude(table: Mapping[str, float], geometry: Geometry) -> dict[str, float]:
+    """The case attitude from the table's read-back angles (the bench's reference)."""
+    azimuth, pitch, roll = attitude.case_attitude(
+        table["azimuth_deg"],
+        table["pitch_deg"],
+        table["roll_deg"],
+        geometry.north_offset_deg,
+        geometry.slot_offset_deg,
+    )
+    return angles(azimuth, pitch, roll)
+
+
+def raw_means(raw_positions: list[Mapping[str, float]]) -> model.RawMeans:
+    p0, p1 = raw_positions
+    return model.RawMeans.from_positions(
+        (p0["gx_dph"], p0["gy_dph"], p0["ax_g"], p0["ay_g"]),
+        (p1["gx_dph"], p1["gy_dph"], p1["ax_g"], p1["ay_g"]),
+    )
+
+
+def reference_attitude(
+    raw_positions: list[Mapping[str, float]], calibration: Mapping[str, float], latitude_deg: float
+) -> dict[str, float]:
+    """ICD part C in double precision from the unit's own RAW and calibration."""
+    solved = model.solve(
+        raw_means(raw_positions), latitude_deg, calibration["eta_deg"], calibration["mu_deg"]
+    )
+    return angles(solved.azimuth_deg, solved.pitch_deg, solved.roll_deg)
+
+
+def predicted_error(truth: Mapping[str, float], latitude_deg: float, spec: model.UnitSpec) -> dict:
+    """The error budget of the unit's nominal spec at this orientation."""
+    budget = model.error_budget(
+        truth["azimuth_deg"], truth["pitch_deg"], truth["roll_deg"], latitude_deg, spec
+    )
+    return {
+        "mean_deg": float(budget.mean_deg),
+        "sigma_deg": float(budget.sigma_deg),
+        "drift_deg": float(budget.drift_deg),
+        "index_deg": float(budget.index_deg),
+        "latitude_deg": float(budget.latitude_deg),
+        "accel_deg": float(budget.accel_deg),
+    }
+
+
+def _difference(measured: float | None, true: float, *, azimuth: bool) -> float | None:
+    if measured is None or not math.isfinite(measured):
+        return None
+    return wrap_half_open(measured - true) if azimuth else measured - true
+
+
+def errors(
+    measured: Mapping[str, Any], truth: Mapping[str, float], reference: Mapping[str, float] | None
+) -> dict[str, float | None]:
+    """Measured minus true; the firmware check is measured minus the bench's recomputation."""
+    result: dict[str, float | None] = {
+        key: _difference(measured[key], truth[key], azimuth=key == "azimuth_deg")
+        for key in ANGLE_KEYS
+    }
+    firmware = None
+    if reference is not None:
+        gaps = [
+            _difference(measured[key], reference[key], azimuth=key == "azimuth_deg")
+            for key in ANGLE_KEYS
+        ]
+        finite = [abs(gap) for gap in gaps if gap is not None]
+        firmware = max(finite) if len(finite) == len(gaps) else None
+    result["firmware_arithmetic_deg"] = firmware
+    return result
+
+
+def finite_or_none(value: float) -> float | None:
+    """JSON has no NaN: a value the unit sent as NaN is stored as null."""
+    return float(value) if value is not None and np.isfinite(value) else None

@@ -1,0 +1,70 @@
+"""What a run tells the outside while it happens.
+
+The sequencer knows nothing about Rerun, the database or the console: it calls these hooks
+and each output implements the ones it cares about. Times are wall seconds since the run
+started (`bench_time`); angles in degrees; records are those of docs/ARCHITECTURE.md.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+Record = Mapping[str, Any]
+
+
+class RunObserver:
+    """Base class with every hook a no-op, so an output overrides only what it uses."""
+
+    def run_started(self, header: Record) -> None:
+        """The report's header: run_id, station, plan, bench version, units' slots."""
+
+    def table_moved(self, t_s: float, table: Record) -> None:
+        """The table reached an attitude (read-back azimuth_deg, pitch_deg, roll_deg)."""
+
+    def unit_identified(self, t_s: float, slot: int, serial: str, firmware: str) -> None:
+        """A unit answered with its identity (after HELLO / GET_INFO)."""
+
+    def unit_state(self, t_s: float, slot: int, state: str, progress_pct: int) -> None:
+        """A STATE event from a unit (BOOT, SPIN_UP, READY, SAMPLING_A, ...)."""
+
+    def protocol_event(self, t_s: float, slot: int, level: str, text: str) -> None:
+        """An event, NAK, reboot or link problem worth a line in the log: level info/warn/error."""
+
+    def measurement(self, t_s: float, slot: int, record: Record) -> None:
+        """A measurement is complete and evaluated (a measurement record)."""
+
+    def samples(self, slot: int, result_id: int, position: int, samples: Sequence[Record]) -> None:
+        """The 1 Hz samples behind one position's RAW means (GET_SAMPLES)."""
+
+    def unit_finished(self, slot: int, unit: Record) -> None:
+        """A unit's verdict, checks and statistics (the report's unit entry)."""
+
+    def run_finished(self, report: Record) -> None:
+        """The whole report, once, at the end (also after an abort)."""
+
+
+class ObserverGroup(RunObserver):
+    """Fans every hook out to several observers, in order, one hook at a time.
+
+    Hooks arrive from the unit threads and the links' reader threads at once; the lock lets
+    each output (a database connection, a progress bar) assume a single caller.
+    """
+
+    def __init__(self, observers: Sequence[RunObserver]):
+        self._observers = list(observers)
+        self._lock = threading.RLock()
+
+    def __getattribute__(self, name: str) -> Any:
+        if name.startswith("_") or not hasattr(RunObserver, name):
+            return object.__getattribute__(self, name)
+        observers = object.__getattribute__(self, "_observers")
+        lock = object.__getattribute__(self, "_lock")
+
+        def fan_out(*args: Any, **kwargs: Any) -> None:
+            with lock:
+                for observer in observers:
+                    getattr(observer, name)(*args, **kwargs)
+
+        return fan_out

@@ -1,0 +1,140 @@
+"""Where a run's facts go besides the journal: the database and the Rerun recording live,
+report.json, report.html and junit.xml at the end, the console all along.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from bench.report.schema import validate_report
+from bench.run.observer import Record, RunObserver
+
+if TYPE_CHECKING:
+    from bench.run.session import RunOptions
+
+
+class DatabaseWriter(RunObserver):
+    """Rows as the run goes: each measurement is committed before the table moves on."""
+
+    def __init__(self, target: str | Path):
+        from bench.db.store import open_results_db
+
+        self.db = open_results_db(target)
+        self.run_id = ""
+
+    def run_started(self, header: Record) -> None:
+        self.run_id = header["run_id"]
+        self.db.begin_run(
+            {
+                "run_id": header["run_id"],
+                "started": header["started"],
+                "station": header["station"]["name"],
+                "plan": header["plan"]["name"],
+                "plan_sha256": header["plan"]["sha256"],
+                "bench_version": header["bench"]["version"],
+                "git_commit": header["bench"]["git_commit"],
+            }
+        )
+        for unit in header["units"]:
+            if unit["serial"]:  # a resumed run knows its units already
+                self.db.record_unit(self.run_id, {"slot": unit["slot"], "serial": unit["serial"]})
+
+    def unit_identified(self, t_s: float, slot: int, serial: str, firmware: str) -> None:
+        self.db.record_unit(self.run_id, {"slot": slot, "serial": serial, "firmware": firmware})
+
+    def measurement(self, t_s: float, slot: int, record: Record) -> None:
+        self.db.record_measurement(self.run_id, record["serial"], record)
+
+    def unit_finished(self, slot: int, unit: Record) -> None:
+        self_test = [r for r in unit["self_test"].values() if r is not None]
+        self.db.record_unit(
+            self.run_id,
+            {
+                "slot": slot,
+                "serial": unit["serial"],
+                "firmware": unit["firmware"],
+                "verdict": unit["verdict"],
+                "time_to_first_north_s": unit["time_to_first_north_s"],
+                "self_test": {
+                    "passed": all(r["passed"] for r in self_test),
+                    "faults": sorted({f for r in self_test for f in r["faults"]}),
+                },
+            },
+        )
+        self.db.record_checks(self.run_id, unit["serial"], unit["checks"], unit["verdict"])
+
+    def run_finished(self, report: Record) -> None:
+        self.db.finish_run(self.run_id, report["verdict"], report["finished"])
+        self.db.close()
+
+
+class ConsoleProgress(RunObserver):
+    """A progress bar with the time left, one tick per measurement of every unit."""
+
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="meas", desc="northbench", dynamic_ncols=True)
+
+    def measurement(self, t_s: float, slot: int, record: Record) -> None:
+        error = record["error"]["azimuth_deg"]
+        shown = "n/a" if error is None else f"{error:+.4f}"
+        self.bar.set_postfix_str(f"slot {slot} {record['step']} az err {shown} deg")
+        self.bar.update(1)
+
+    def run_finished(self, report: Record) -> None:
+        self.bar.close()
+
+
+def build_observers(
+    options: RunOptions, run_id: str, run_dir: Path, total: int
+) -> list[RunObserver]:
+    observers: list[RunObserver] = [
+        DatabaseWriter(options.db_url or options.out_dir / "results.sqlite")
+    ]
+    if options.rerun != "off":
+        # rerun-sdk takes a second to import: only a run that records pays for it.
+        from bench.recording import RerunRecorder
+
+        observers.append(
+            RerunRecorder(run_id, options.rerun, path=run_dir / "run.rrd", url=options.rerun_url)
+        )
+    if options.progress:
+        observers.append(ConsoleProgress(total))
+    return observers
+
+
+def write_json_atomically(path: Path, document: Mapping[str, Any]) -> None:
+    """A reader never sees half a report: write beside it, then rename over it."""
+    temporary = path.with_suffix(".json.tmp")
+    temporary.write_text(json.dumps(document, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    os.replace(temporary, path)
+
+
+def write_outputs(report: Mapping[str, Any], run_dir: Path, observer: RunObserver) -> None:
+    from bench.report.html import write_html
+    from bench.report.junit import write_junit
+
+    validate_report(report)
+    write_json_atomically(run_dir / "report.json", report)
+    write_html(report, run_dir / "report.html")
+    write_junit(report, run_dir / "junit.xml")
+    observer.run_finished(report)
+
+
+def checks_table(report: Mapping[str, Any]) -> str:
+    """The console's last words: every unit's checks, then its verdict."""
+    lines: list[str] = []
+    for unit in report["units"]:
+        lines.append(f"slot {unit['slot']}  {unit['serial']!r}  verdict {unit['verdict'].upper()}")
+        for check in unit["checks"]:
+            value = check["value"]
+            shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+            lines.append(
+                f"  {check['outcome']:<8} {check['name']:<26} {shown:>12}  limit {check['limit']}"
+            )
+    return "\n".join(lines)

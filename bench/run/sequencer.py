@@ -1,0 +1,440 @@
+"""The scripted run: power-on, self-test, latitude range, orientations, motion, tilt alarm.
+
+The sequencer owns the order of things and the promise that nothing is lost: every fact
+goes to the journal (durable) before the next step starts, and whatever ends the run, the
+table is stopped. Units on the table are driven concurrently, one thread each, and meet at
+every orientation: the table moves only when every unit has stored its result.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+
+from bench import model
+from bench.drivers.northfinder import MeasurementOutcome, NorthFinder, UnitRebooted
+from bench.drivers.ratetable import RateTable
+from bench.errors import RunAborted
+from bench.run import evaluate
+from bench.run.checks import verdict
+from bench.run.journal import Journal
+from bench.run.observer import RunObserver
+from bench.run.orientation_order import travel_order
+from bench.run.state import RunState, UnitState
+from bench.run.verdict import unit_checks, unit_statistics
+
+T = TypeVar("T")
+
+# A unit that reboots in the middle of a measurement gets this many tries at it.
+MEASUREMENT_ATTEMPTS = 3
+# The tilt alarm needs a flag, not an azimuth: the shortest sample MEASURE takes is enough.
+TILT_ALARM_SAMPLE_S = 1.0
+
+
+def utc_now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+@dataclass
+class UnitSession:
+    """One unit on the table: its driver and where it sits."""
+
+    slot: int
+    driver: NorthFinder
+    geometry: evaluate.Geometry
+
+
+@dataclass(frozen=True)
+class Orientation:
+    index: int
+    azimuth_deg: float
+    pitch_deg: float
+    roll_deg: float
+
+    @property
+    def tilted(self) -> bool:
+        return self.pitch_deg != 0.0 or self.roll_deg != 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return evaluate.angles(self.azimuth_deg, self.pitch_deg, self.roll_deg)
+
+
+class Sequencer:
+    """Runs a plan on a table with one or more units; state lives in `state` and the journal."""
+
+    def __init__(
+        self,
+        *,
+        plan: Any,
+        table: RateTable,
+        sessions: Sequence[UnitSession],
+        journal: Journal,
+        state: RunState,
+        observer: RunObserver,
+        spec: model.UnitSpec,
+        latitude_deg: float,
+        time_scale: float,
+        power_control: bool,
+        on_progress: Callable[[str], None] = lambda _: None,
+    ):
+        self.plan = plan
+        self.table = table
+        self.sessions = list(sessions)
+        self.journal = journal
+        self.state = state
+        self.observer = observer
+        self.spec = spec
+        self.latitude_deg = latitude_deg
+        self.time_scale = time_scale
+        self.power_control = power_control
+        self.on_progress = on_progress
+        self._t0 = time.monotonic()
+        self._pool = ThreadPoolExecutor(max_workers=max(1, len(self.sessions)))
+
+    # ------------------------------------------------------------------ bookkeeping
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self._t0
+
+    def record(self, kind: str, **fields: Any) -> None:
+        """Durable first, then in memory: the journal is the truth a resume rebuilds from."""
+        self.journal.append(kind, **fields)
+        self.state.apply({"kind": kind, **fields})
+
+    def timeline(self, what: str, slot: int | None = None) -> None:
+        self.record(
+            "timeline", entry={"t_wall_s": round(self.elapsed(), 4), "slot": slot, "what": what}
+        )
+
+    def unit_event(self, slot: int, kind: str, detail: str, level: str = "info") -> None:
+        self.record(
+            "event",
+            slot=slot,
+            event={"t_wall_s": round(self.elapsed(), 4), "kind": kind, "detail": detail},
+        )
+        self.observer.protocol_event(self.elapsed(), slot, level, f"{kind}: {detail}")
+
+    def unit(self, slot: int) -> UnitState:
+        return self.state.units[slot]
+
+    def each_unit(
+        self, work: Callable[[UnitSession], T], sessions: Sequence[UnitSession] | None = None
+    ) -> list[T]:
+        """Run `work` for every unit at once; the first failure is raised after all ended."""
+        futures = [self._pool.submit(work, session) for session in (sessions or self.sessions)]
+        return [future.result() for future in futures]
+
+    def active(self) -> list[UnitSession]:
+        """Units that can still measure: a failed self-test refuses MEASURE (SELF_TEST_FAILED)."""
+        return [s for s in self.sessions if self.unit(s.slot).measuring]
+
+    # ------------------------------------------------------------------ steps
+
+    def run(self) -> None:
+        steps = list(self.plan.steps)
+        for step in steps:
+            self.on_progress(step)
+            self.timeline(f"step {step}")
+            getattr(self, f"step_{step}")()
+
+    def step_power_on(self) -> None:
+        if all(self.unit(s.slot).time_to_first_north_s is not None for s in self.sessions):
+            return  # a resumed run keeps the power-on it measured
+        first = self.first_orientation()
+        if first is not None:
+            self.move(first)
+        if self.power_control:
+            self.table.set_unit_power(True)
+        self.each_unit(self._power_on_unit)
+
+    def _power_on_unit(self, session: UnitSession) -> None:
+        slot = session.slot
+        outcome = session.driver.power_on(self.latitude_deg)
+        self.record("boot", slot=slot, boot_id=outcome.hello.boot_id)
+        self.record(
+            "unit",
+            slot=slot,
+            fields={
+                "serial": outcome.info.serial,
+                "firmware": outcome.info.firmware,
+                "time_to_first_north_s": outcome.time_to_first_north_s,
+                "first_north": outcome.auto_result,
+                "self_test": {**self.unit(slot).self_test, "power_on": outcome.self_test},
+                "measuring": outcome.self_test is None or outcome.self_test["passed"],
+            },
+        )
+        self.observer.unit_identified(
+            self.elapsed(), slot, outcome.info.serial, outcome.info.firmware
+        )
+        self.timeline(f"first north after {outcome.time_to_first_north_s} s", slot)
+
+    def step_self_test(self) -> None:
+        def commanded(session: UnitSession) -> None:
+            report = session.driver.self_test()
+            unit = self.unit(session.slot)
+            self.record(
+                "unit",
+                slot=session.slot,
+                fields={
+                    "self_test": {**unit.self_test, "commanded": report},
+                    "measuring": unit.measuring and report["passed"],
+                },
+            )
+            if not report["passed"]:
+                self.unit_event(
+                    session.slot, "self_test", f"failed: {', '.join(report['faults'])}", "error"
+                )
+
+        self.each_unit(commanded)
+
+    def step_latitude_range(self) -> None:
+        latitude = self.plan.latitude_range.latitude_deg
+
+        def probe(session: UnitSession) -> None:
+            answer = session.driver.probe_latitude(latitude)
+            self.record("unit", slot=session.slot, fields={"latitude_range": answer})
+            session.driver.set_latitude(self.latitude_deg)
+
+        self.each_unit(probe)
+
+    def step_orientations(self) -> None:
+        orientations = self.orientations()
+        if not self.table.has_axis("pitch") or not self.table.has_axis("roll"):
+            for o in orientations:
+                if o.tilted:
+                    self.skip(f"orientation {o.index} {o.as_dict()}", "the table has no tilt axes")
+            orientations = [o for o in orientations if not o.tilted]
+        for orientation in travel_order(orientations, self.table_attitude()):
+            for repeat in range(self.plan.repeats):
+                key = ("orientation", orientation.index, repeat)
+                pending = [s for s in self.active() if key not in self.unit(s.slot).measured_keys()]
+                if pending:
+                    self.measure_all(
+                        pending, "orientation", orientation, repeat, self.plan.sample_s
+                    )
+
+    def step_motion(self) -> None:
+        motion = self.plan.motion
+        pending = self.not_yet_measured("motion")
+        if not pending:
+            return
+        here = self.table_attitude()
+        orientation = Orientation(-1, here["azimuth_deg"], here["pitch_deg"], here["roll_deg"])
+        self.timeline(f"table turning at {motion.rate_dps} deg/s")
+        self.table.start_rate(motion.rate_dps)
+        try:
+            self.each_unit(
+                lambda s: self.measure(s, "motion", orientation, 0, motion.sample_s, here), pending
+            )
+        finally:
+            self.table.stop()
+
+    def step_tilt_alarm(self) -> None:
+        alarm = self.plan.tilt_alarm
+        if not self.table.has_axis("pitch") or not self.table.has_axis("roll"):
+            self.skip("tilt_alarm", "the table has no tilt axes")
+            return
+        pending = self.not_yet_measured("tilt_alarm")
+        if pending:
+            orientation = Orientation(-2, alarm.azimuth_deg, alarm.pitch_deg, alarm.roll_deg)
+            self.measure_all(pending, "tilt_alarm", orientation, 0, TILT_ALARM_SAMPLE_S)
+
+    # ------------------------------------------------------------------ pieces
+
+    def orientations(self) -> list[Orientation]:
+        return [
+            Orientation(i, o.azimuth_deg, o.pitch_deg, o.roll_deg)
+            for i, o in enumerate(self.plan.orientation_list())
+        ]
+
+    def first_orientation(self) -> Orientation | None:
+        if "orientations" not in self.plan.steps:
+            return None
+        level = [o for o in self.orientations() if not o.tilted] or self.orientations()
+        return level[0] if level else None
+
+    def skip(self, what: str, reason: str) -> None:
+        self.record("skipped", item={"what": what, "reason": reason})
+        self.timeline(f"skipped {what}: {reason}")
+
+    def table_attitude(self) -> dict[str, float]:
+        return evaluate.angles(*self.table.read_attitude())
+
+    def move(self, orientation: Orientation) -> dict[str, float]:
+        table = evaluate.angles(
+            *self.table.move_to(
+                orientation.azimuth_deg, orientation.pitch_deg, orientation.roll_deg
+            )
+        )
+        self.observer.table_moved(self.elapsed(), table)
+        self.timeline("table at " + ", ".join(f"{table[key]:.3f}" for key in evaluate.ANGLE_KEYS))
+        return table
+
+    def settle(self) -> None:
+        time.sleep(self.plan.settle_s / self.time_scale)
+
+    def not_yet_measured(self, step: str) -> list[UnitSession]:
+        return [
+            s
+            for s in self.active()
+            if not any(m["step"] == step for m in self.unit(s.slot).measurements)
+        ]
+
+    def measure_all(
+        self,
+        sessions: Sequence[UnitSession],
+        step: str,
+        orientation: Orientation,
+        repeat: int,
+        sample_s: float,
+    ) -> None:
+        """Move, settle, and measure with every unit at once; all are stored before returning."""
+        table = self.move(orientation)
+        self.settle()
+        self.each_unit(
+            lambda s: self.measure(s, step, orientation, repeat, sample_s, table), sessions
+        )
+
+    def measure(
+        self,
+        session: UnitSession,
+        step: str,
+        orientation: Orientation,
+        repeat: int,
+        sample_s: float,
+        table: dict[str, float],
+    ) -> None:
+        """One measurement of one unit, repeated after a reboot, stored before returning."""
+        slot = session.slot
+        started = utc_now()
+        outcome, attempts = self._measure_through_reboots(session, step, sample_s)
+        record = self.evaluate(
+            session, step, orientation, repeat, started, table, outcome, attempts
+        )
+        self.record("measurement", slot=slot, record=record)
+        self.observer.measurement(self.elapsed(), slot, record)
+        for position, samples in enumerate(outcome.samples):
+            if samples:
+                self.observer.samples(slot, outcome.result["result_id"], position, samples)
+
+    def _measure_through_reboots(
+        self, session: UnitSession, step: str, sample_s: float
+    ) -> tuple[MeasurementOutcome, int]:
+        """MEASURE until a result comes without the unit rebooting in between."""
+        for attempt in range(1, MEASUREMENT_ATTEMPTS + 1):
+            try:
+                return session.driver.measure(round(sample_s * 1000)), attempt
+            except UnitRebooted as reboot:
+                self.record("boot", slot=session.slot, boot_id=reboot.boot_id)
+                self.unit_event(
+                    session.slot,
+                    "reboot",
+                    f"new BOOT_ID {reboot.boot_id:#010x} during {step}; "
+                    "latitude re-sent, measurement repeated",
+                    "warn",
+                )
+                session.driver.recover(self.latitude_deg)
+        raise RunAborted(
+            f"slot {session.slot}: unit rebooted {MEASUREMENT_ATTEMPTS} times in one measurement"
+        )
+
+    def evaluate(
+        self,
+        session: UnitSession,
+        step: str,
+        orientation: Orientation,
+        repeat: int,
+        started: str,
+        table: dict[str, float],
+        outcome: MeasurementOutcome,
+        attempts: int,
+    ) -> dict[str, Any]:
+        unit = self.unit(session.slot)
+        truth = evaluate.truth_attitude(table, session.geometry)
+        result = outcome.result
+        measured = {
+            "azimuth_deg": evaluate.finite_or_none(result["azimuth_deg"]),
+            "pitch_deg": evaluate.finite_or_none(result["pitch_deg"]),
+            "roll_deg": evaluate.finite_or_none(result["roll_deg"]),
+            "latitude_deg": result["latitude_deg"],
+            "duration_ms": result["duration_ms"],
+            "flags": result["flags"],
+            "sigma_deg": evaluate.finite_or_none(result["sigma_deg"]),
+        }
+        valid = "VALID" in result["flags"]
+        reference = (
+            evaluate.reference_attitude(outcome.raw, outcome.calibration, result["latitude_deg"])
+            if valid and outcome.raw is not None
+            else None
+        )
+        return {
+            "index": len(unit.measurements),
+            "step": step,
+            "orientation_index": orientation.index,
+            "orientation": orientation.as_dict(),
+            "repeat": repeat,
+            "slot": session.slot,
+            "serial": unit.serial,
+            "started": started,
+            "finished": utc_now(),
+            "result_id": result["result_id"],
+            "table": table,
+            "truth": truth,
+            "measured": measured,
+            "reference": reference,
+            "error": evaluate.errors(measured, truth, reference),
+            "predicted": evaluate.predicted_error(truth, self.latitude_deg, self.spec),
+            "raw": with_sample_spread(outcome.raw, outcome.samples),
+            "calibration": outcome.calibration,
+            "attempts": attempts,
+        }
+
+    # ------------------------------------------------------------------ verdict
+
+    def judge(self, skipped_accuracy: str | None = None) -> None:
+        """Checks, statistics and verdict of every unit, recorded like any other fact."""
+        limits = self.plan.limits
+        for session in self.sessions:
+            unit = self.unit(session.slot)
+            skipped = {item["what"]: item["reason"] for item in self.state.skipped}
+            checks = unit_checks(unit, limits, self.plan.steps, skipped, skipped_accuracy)
+            fields = {
+                "checks": [check.as_dict() for check in checks],
+                "statistics": unit_statistics(unit, limits.rms_confidence),
+                "verdict": verdict(checks),
+                "link": session.driver.link_counters(),
+            }
+            self.record("unit", slot=session.slot, fields=fields)
+            self.observer.unit_finished(session.slot, unit.as_report())
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def with_sample_spread(
+    raw: list[dict[str, Any]] | None, samples: Sequence[Sequence[Mapping[str, float]]]
+) -> list[dict[str, Any]] | None:
+    """RAW means with the standard deviation of the 1 Hz samples behind each, when the unit
+    keeps them: the calibration weights each channel by the noise the unit really showed."""
+    if raw is None or len(samples) != len(raw):
+        return raw
+    spread = []
+    for means, position in zip(raw, samples, strict=True):
+        if len(position) < 2:
+            return raw
+        spread.append(
+            {
+                **means,
+                "sample_std": {
+                    key: float(np.std([sample[key] for sample in position], ddof=1))
+                    for key in ("gx_dph", "gy_dph", "ax_g", "ay_g")
+                },
+            }
+        )
+    return spread

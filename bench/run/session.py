@@ -1,0 +1,420 @@
+"""Everything a run needs around the sequencer: the run folder, the emulator if asked for,
+the links, the table, the outputs, and the guarantee that the table is stopped at the end.
+
+`run_session` is shared by `northbench run` and `northbench calibrate`: both connect the
+same way, journal the same way and write the same report; only the work in the middle
+differs (a `Work` callable).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as dt
+import secrets
+import shutil
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from bench import __version__, model
+from bench.config.plan import Plan, load_plan
+from bench.config.station import Station, load_station, with_overrides
+from bench.config.table_map import load_table_map
+from bench.drivers.northfinder import NorthFinder, open_unit
+from bench.drivers.ratetable import RateTable
+from bench.errors import BadInput, BenchError, RunAborted
+from bench.run import evaluate
+from bench.run.checks import run_verdict
+from bench.run.journal import Journal, read_journal
+from bench.run.observer import ObserverGroup, RunObserver
+from bench.run.outputs import build_observers, write_outputs
+from bench.run.sequencer import Sequencer, UnitSession, utc_now
+from bench.run.state import RunState
+from bench.safe_names import safe_component
+
+if TYPE_CHECKING:
+    from bench.emulator.runner import EmulatorHandle
+
+STAGING = ".staging"
+FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
+
+
+class Interrupted(RunAborted):
+    """SIGINT or SIGTERM: the partial report is written and the run can be resumed."""
+
+
+@dataclass
+class RunOptions:
+    plan_path: Path
+    station_path: Path
+    out_dir: Path
+    overrides: dict[str, Any] = field(default_factory=dict)
+    emulate: bool = False
+    profiles: list[Path] = field(default_factory=list)
+    units: int = 1
+    seed: int = 0
+    rerun: str = "file"
+    rerun_url: str | None = None
+    db_url: str | None = None
+    resume: Path | None = None
+    progress: bool = True
+    # A running in-process emulator to use instead of starting one (calibrate --verify).
+    emulator: EmulatorHandle | None = None
+
+
+def new_run_id() -> str:
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    return f"{stamp}-{secrets.token_hex(3)}"
+
+
+def git_commit() -> str | None:
+    """The bench's own commit, when it runs from a checkout; None when installed elsewhere."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def unit_spec(plan: Plan) -> model.UnitSpec:
+    spec = plan.unit_spec
+    return model.UnitSpec(
+        eps_x_dph=spec.residual_drift_x_dph,
+        eps_y_dph=spec.residual_drift_y_dph,
+        eta_residual_deg=spec.eta_residual_deg,
+        latitude_error_deg=spec.latitude_error_deg,
+        accel_bias_residual_g=spec.accel_bias_residual_g,
+        arw_dpsh=spec.arw_dpsh,
+        total_sample_s=2 * plan.sample_s,
+    )
+
+
+@contextlib.contextmanager
+def stop_signals_raise() -> Iterator[None]:
+    """SIGINT and SIGTERM become Interrupted in the main thread, so `finally` blocks run."""
+
+    def handler(signum: int, _frame: object) -> None:
+        raise Interrupted(f"interrupted by {signal.Signals(signum).name}")
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+@contextlib.contextmanager
+def started_emulator(options: RunOptions, station: Station) -> Iterator[EmulatorHandle]:
+    """The in-process emulator for this station: its table map, latitude and north offset."""
+    from bench.emulator.runner import start_emulator
+
+    handle = start_emulator(
+        profiles=options.profiles or [FIXTURES / "units" / "good.toml"],
+        units=options.units,
+        time_scale=station.time_scale,
+        seed=options.seed,
+        north_offset_deg=station.table.north_offset_deg,
+        latitude_deg=station.latitude_deg,
+        table_map=station.table.map,
+    )
+    try:
+        yield handle
+    finally:
+        handle.stop()
+
+
+def pointed_at(station: Station, handle: EmulatorHandle) -> Station:
+    """The station with the emulated units' ptys and the emulated table's URL in place."""
+    data = station.model_dump(by_alias=True)
+    template = data["units"][0]
+    data["units"] = [
+        {**template, "slot": slot, "port": unit.port, "slot_offset_deg": unit.slot_offset_deg}
+        for slot, unit in enumerate(handle.units)
+    ]
+    data["table"]["url"] = handle.table_url
+    return Station.model_validate(data)
+
+
+@contextlib.contextmanager
+def emulator_for(options: RunOptions, station: Station) -> Iterator[Station]:
+    """With --emulate, the station points at the emulator: the one given in the options
+    (kept running, so a unit keeps what a previous session wrote to it) or a new one."""
+    if not options.emulate:
+        yield station
+    elif options.emulator is not None:
+        yield pointed_at(station, options.emulator)
+    else:
+        with started_emulator(options, station) as handle:
+            yield pointed_at(station, handle)
+
+
+def _report_header(
+    run_id: str, command: str, station: Station, plan: Plan, options: RunOptions
+) -> dict[str, Any]:
+    table_map = load_table_map(station.table.map)
+    return {
+        "run_id": run_id,
+        "command": command,
+        "started": utc_now(),
+        "bench": {"version": __version__, "git_commit": git_commit()},
+        "station": {
+            "name": station.name,
+            "path": str(options.station_path),
+            "latitude_deg": station.latitude_deg,
+            "time_scale": station.time_scale,
+            "table": {
+                "url": station.table.url,
+                "device_id": station.table.device_id,
+                "map": str(station.table.map),
+                "north_offset_deg": station.table.north_offset_deg,
+                "axes": [a for a in ("azimuth", "pitch", "roll") if table_map.has_axis(a)],
+            },
+            "units": [unit.model_dump() for unit in station.units],
+        },
+        "plan": {
+            "name": plan.name,
+            "path": str(options.plan_path),
+            "sha256": plan.sha256,
+            "limits": plan.limits.model_dump(),
+            "steps": list(plan.steps),
+            "sample_s": plan.sample_s,
+            "repeats": plan.repeats,
+        },
+        "emulator": (
+            {
+                "profiles": [str(p) for p in options.profiles],
+                "units": options.units,
+                "seed": options.seed,
+            }
+            if options.emulate
+            else None
+        ),
+    }
+
+
+@dataclass
+class Bench:
+    """What the work of a command gets: the sequencer with its table and units, and the run."""
+
+    sequencer: Sequencer
+    station: Station
+    plan: Plan
+    run_dir: Path
+
+
+Work = Callable[[Bench], None]
+
+
+def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str, Any], Path]:
+    """Connect, identify, journal, do `work`, judge, write every output; the table always stops.
+
+    Returns the report and the run folder. Exceptions that end the run early are recorded
+    (verdict error, partial report written) and re-raised for the exit code.
+    """
+    started_wall = time.monotonic()
+    resume_state: RunState | None = None
+    if options.resume is not None:
+        resume_state = RunState()
+        for entry in read_journal(options.resume):
+            resume_state.apply(entry)
+        options = _resume_options(options, resume_state)
+    plan = load_plan(options.plan_path)
+    station = resolved_station(options)
+    if resume_state is not None and resume_state.header["plan"]["sha256"] != plan.sha256:
+        raise BadInput(f"{options.plan_path}: plan changed since the run started (sha256)")
+
+    with stop_signals_raise(), emulator_for(options, station) as station:
+        run_id = resume_state.header["run_id"] if resume_state else new_run_id()
+        staging = options.resume or options.out_dir / STAGING / run_id
+        staging.mkdir(parents=True, exist_ok=True)
+        table_map = load_table_map(station.table.map)
+        table = RateTable(
+            station.table.url,
+            table_map,
+            device_id=station.table.device_id,
+            time_scale=station.time_scale,
+        )
+        journal = Journal(staging)
+        state = resume_state or RunState()
+        drivers: list[NorthFinder] = []
+        observer: RunObserver = RunObserver()
+        sequencer: Sequencer | None = None
+        run_dir = staging
+        failure: BaseException | None = None
+        try:
+            table.connect()
+            drivers = [
+                open_unit(
+                    unit.port,
+                    unit.baudrate,
+                    slot=unit.slot,
+                    time_scale=station.time_scale,
+                    capture_dir=staging,
+                )
+                for unit in station.units
+            ]
+            if resume_state is None:
+                header = _report_header(run_id, command, station, plan, options)
+                journal.append(
+                    "header",
+                    header=header,
+                    units=[{"slot": u.slot, "port": u.port} for u in station.units],
+                )
+                state.apply(
+                    {
+                        "kind": "header",
+                        "header": header,
+                        "units": [{"slot": u.slot, "port": u.port} for u in station.units],
+                    }
+                )
+                shutil.copyfile(options.plan_path, staging / "plan.toml")
+                shutil.copyfile(options.station_path, staging / "station.toml")
+            observer = ObserverGroup(
+                build_observers(options, run_id, staging, _expected_measurements(plan, station))
+            )
+            sessions = [
+                UnitSession(
+                    unit.slot,
+                    driver,
+                    evaluate.Geometry(
+                        station.table.north_offset_deg, unit.slot_offset_deg, station.latitude_deg
+                    ),
+                )
+                for unit, driver in zip(station.units, drivers, strict=True)
+            ]
+            for session in sessions:
+                session.driver.notify = lambda level, text, slot=session.slot: (
+                    observer.protocol_event(time.monotonic() - started_wall, slot, level, text)
+                )
+                session.driver.on_state = lambda state_name, pct, slot=session.slot: (
+                    observer.unit_state(time.monotonic() - started_wall, slot, state_name, pct)
+                )
+            sequencer = Sequencer(
+                plan=plan,
+                table=table,
+                sessions=sessions,
+                journal=journal,
+                state=state,
+                observer=observer,
+                spec=unit_spec(plan),
+                latitude_deg=station.latitude_deg,
+                time_scale=station.time_scale,
+                power_control=table_map.coils is not None,
+            )
+            observer.run_started(state.report())
+            work(Bench(sequencer, station, plan, staging))
+            sequencer.judge()
+        except BaseException as exc:
+            failure = exc
+        finally:
+            with contextlib.suppress(Exception):
+                table.stop()
+        complete = failure is None
+        error = None if complete else describe_failure(failure)
+        if sequencer is not None and not complete:
+            with contextlib.suppress(Exception):
+                sequencer.judge(skipped_accuracy=f"run ended early: {error}")
+        unit_verdicts = [u.verdict for u in state.units.values()]
+        verdict = run_verdict(unit_verdicts) if complete else "error"
+        journal.append(
+            "end",
+            verdict=verdict,
+            finished=utc_now(),
+            wall_s=round(time.monotonic() - started_wall, 3),
+            error=error,
+            complete=complete,
+        )
+        state.apply(
+            {
+                "kind": "end",
+                "verdict": verdict,
+                "finished": utc_now(),
+                "wall_s": round(time.monotonic() - started_wall, 3),
+                "error": error,
+                "complete": complete,
+            }
+        )
+        journal.close()
+        for driver in drivers:
+            with contextlib.suppress(Exception):
+                driver.close()
+        table.close()
+        if sequencer is not None:
+            sequencer.close()
+        if not state.header:
+            # Nothing was started (the table or a port could not be opened): no report.
+            shutil.rmtree(staging, ignore_errors=True)
+            raise failure if failure is not None else RunAborted("run did not start")
+        if options.resume is None:
+            run_dir = _final_run_dir(options.out_dir, staging, state)
+        report = state.report()
+        write_outputs(report, run_dir, observer)
+        if failure is not None:
+            if isinstance(failure, BenchError):
+                raise failure
+            if isinstance(failure, KeyboardInterrupt):
+                raise Interrupted("interrupted") from None
+            raise failure
+        return report, run_dir
+
+
+def resolved_station(options: RunOptions) -> Station:
+    """The station file with the command-line overrides applied."""
+    station = load_station(options.station_path)
+    return with_overrides(station, **options.overrides) if options.overrides else station
+
+
+def _resume_options(options: RunOptions, state: RunState) -> RunOptions:
+    """A resumed run uses the plan and station copied into its folder, and its emulator."""
+    run_dir = options.resume
+    assert run_dir is not None
+    emulator = state.header.get("emulator")
+    return dataclasses.replace(
+        options,
+        plan_path=run_dir / "plan.toml",
+        station_path=run_dir / "station.toml",
+        emulate=options.emulate or emulator is not None,
+        profiles=options.profiles or [Path(p) for p in (emulator or {}).get("profiles", [])],
+        units=(emulator or {}).get("units", options.units),
+    )
+
+
+def _final_run_dir(out_dir: Path, staging: Path, state: RunState) -> Path:
+    """reports/<serial of the first unit>/<run-id>; the serial is made safe as a path part."""
+    first = state.units[min(state.units)] if state.units else None
+    serial = first.serial if first is not None and first.serial else "unidentified"
+    final = out_dir / safe_component(serial) / state.header["run_id"]
+    final.parent.mkdir(parents=True, exist_ok=True)
+    staging.replace(final)
+    return final
+
+
+def _expected_measurements(plan: Plan, station: Station) -> int:
+    """How many measurements the plan makes on this station, for the progress bar."""
+    per_unit = len(plan.orientation_list()) * plan.repeats
+    per_unit += sum(step in plan.steps for step in ("motion", "tilt_alarm"))
+    return per_unit * len(station.units)
+
+
+def describe_failure(failure: BaseException) -> str:
+    """The bench's own errors are already sentences; anything else is named by its type."""
+    if isinstance(failure, BenchError):
+        return str(failure)
+    return f"{type(failure).__name__}: {failure}"
