@@ -19,8 +19,12 @@ class SqliteBackend(Backend):
     @classmethod
     def connect(cls, path: Path) -> SqliteBackend:
         # isolation_level=None: autocommit, so that transactions are exactly the explicit ones.
+        # check_same_thread=False: a run's unit threads share the connection; the run's
+        # observer group serialises every call, so no two threads use it at once.
         try:
-            connection = sqlite3.connect(path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            connection = sqlite3.connect(
+                path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
+            )
         except sqlite3.Error as exc:
             raise ResultsDBError(one_line(str(exc))) from exc
         backend = cls(connection, sqlite3.Error)
