@@ -1,8 +1,4 @@
-"""Fixtures shared by every test folder: the throwaway PostgreSQL server and a quiet rerun.
-
-This folder is on the import path of every test (pytest puts a conftest's folder there), so
-support modules beside this file import by their plain names.
-"""
+"""Fixtures shared by every test folder: the throwaway PostgreSQL server and a quiet rerun."""
 
 from __future__ import annotations
 
@@ -10,7 +6,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from postgres_server import PostgresServer, running_server, unavailable_reason
+
+from tests.postgres_server import PostgresServer, running_server, unavailable_reason
 
 
 @pytest.fixture(scope="session")
