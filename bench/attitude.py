@@ -1,0 +1,77 @@
+"""Direction cosine matrices and 3-2-1 Euler angles in NED, and the attitude of a unit's case.
+
+Convention: `dcm_from_euler` returns C_n^b, the matrix that takes NED coordinates into body
+coordinates, C_n^b = R1(roll) R2(pitch) R3(azimuth) with R_k the frame rotation about axis k.
+A body frame turned by an angle about its own z axis is then R3(angle) C_n^b, which is how a
+unit on a table slot and the table's surveyed zero combine (`case_attitude`). Every function
+broadcasts over numpy arrays, so the emulator can turn a whole sampling window in one call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def frame_rotation_z(angle_deg: ArrayLike) -> FloatArray:
+    """R3(angle): coordinates of a vector in a frame turned by `angle` about z (right-handed)."""
+    a = np.radians(np.asarray(angle_deg, dtype=np.float64))
+    c, s = np.cos(a), np.sin(a)
+    zero, one = np.zeros_like(a), np.ones_like(a)
+    return np.stack(
+        [np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)],
+        -2,
+    )
+
+
+def dcm_from_euler(azimuth_deg: ArrayLike, pitch_deg: ArrayLike, roll_deg: ArrayLike) -> FloatArray:
+    """C_n^b for the 3-2-1 sequence azimuth (yaw), pitch, roll; shape (..., 3, 3)."""
+    psi, theta, gamma = (
+        np.radians(np.asarray(v, dtype=np.float64)) for v in (azimuth_deg, pitch_deg, roll_deg)
+    )
+    psi, theta, gamma = np.broadcast_arrays(psi, theta, gamma)
+    cp, sp = np.cos(psi), np.sin(psi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cg, sg = np.cos(gamma), np.sin(gamma)
+    rows = [
+        [ct * cp, ct * sp, -st],
+        [sg * st * cp - cg * sp, sg * st * sp + cg * cp, sg * ct],
+        [cg * st * cp + sg * sp, cg * st * sp - sg * cp, cg * ct],
+    ]
+    return np.stack([np.stack(row, -1) for row in rows], -2)
+
+
+def euler_from_dcm(dcm: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(azimuth in [0, 360), pitch, roll) in degrees from C_n^b; inverse of `dcm_from_euler`.
+
+    Pitch is limited to [-90, 90]; at exactly +-90 azimuth and roll are not separable and the
+    split returned is arbitrary (the table's pitch travel is far from it).
+    """
+    c = np.asarray(dcm, dtype=np.float64)
+    pitch = np.degrees(np.arcsin(np.clip(-c[..., 0, 2], -1.0, 1.0)))
+    azimuth = np.mod(np.degrees(np.arctan2(c[..., 0, 1], c[..., 0, 0])), 360.0)
+    # mod can round a tiny negative angle up to exactly 360; the convention is [0, 360).
+    azimuth = np.where(azimuth >= 360.0, 0.0, azimuth)
+    roll = np.degrees(np.arctan2(c[..., 1, 2], c[..., 2, 2]))
+    return azimuth, pitch, roll
+
+
+def case_attitude(
+    table_az: ArrayLike,
+    table_pitch: ArrayLike,
+    table_roll: ArrayLike,
+    north_offset_deg: ArrayLike,
+    slot_offset_deg: ArrayLike,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """True attitude (azimuth, pitch, roll) of a unit's case from the table's read-back angles.
+
+    The table's axes are azimuth (outer), pitch, roll (inner), so its angles are a 3-2-1
+    sequence of the platform; the table's zero points at true azimuth `north_offset_deg`, which
+    adds to the outer axis. A unit on a slot is turned by `slot_offset_deg` about the platform's
+    own z axis: C_case = R3(slot) C_platform. At level this reduces to a plain sum of the three
+    azimuths; tilted, the slot turn redistributes the tilt between pitch and roll.
+    """
+    platform = dcm_from_euler(np.add(table_az, north_offset_deg), table_pitch, table_roll)
+    return euler_from_dcm(frame_rotation_z(slot_offset_deg) @ platform)
