@@ -1,0 +1,99 @@
+"""The acceptance run end to end: verdicts for each shipped profile, the truth behind them.
+
+The emulator knows the truth (its table's attitude and the profile's parameters), and the
+reference model predicts the unit's answer from it; these tests check the bench's verdicts
+and numbers against that, over real ptys and a real Modbus TCP server.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from e2e_helpers import STATIONS, UNITS, check
+
+pytestmark = pytest.mark.e2e
+
+
+def test_good_unit_passes_with_every_check(bench_run):
+    code, report, run_dir = bench_run("--profile", str(UNITS / "good.toml"))
+    assert code == 0, report["units"][0]["checks"]
+    assert report["verdict"] == "pass"
+    unit = report["units"][0]
+    names = {c["name"] for c in unit["checks"]}
+    assert {
+        "self_test",
+        "time_to_first_north_s",
+        "azimuth_rms_deg",
+        "azimuth_max_abs_deg",
+        "azimuth_mean_deg",
+        "pitch_max_abs_deg",
+        "roll_max_abs_deg",
+        "firmware_arithmetic_deg",
+        "motion_detected",
+        "tilt_alarm",
+        "latitude_range",
+    } <= names
+    orientations = [m for m in unit["measurements"] if m["step"] == "orientation"]
+    assert len(orientations) >= 12
+    for m in orientations:
+        # Each azimuth error lies within 5 predicted sigmas of the predicted mean, plus the
+        # spec's deterministic terms the good unit need not show.
+        assert abs(m["error"]["azimuth_deg"]) < 0.1
+        # The unit computes in float32, the bench in float64: a tiny, non-zero difference.
+        assert 0 <= m["error"]["firmware_arithmetic_deg"] < 1e-3
+    # Time to first north: power-on to READY is 60 s, then 50 + 6 + 50 s and computing.
+    assert 160 <= unit["time_to_first_north_s"] <= 180
+    assert (run_dir / "capture-slot0.nbcap").is_file()
+
+
+def test_drifty_unit_fails_on_azimuth_rms(bench_run):
+    code, report, _ = bench_run("--profile", str(UNITS / "drifty.toml"))
+    assert code == 1
+    assert check(report, 0, "azimuth_rms_deg")["outcome"] == "fail"
+    assert check(report, 0, "self_test")["outcome"] == "pass"
+
+
+def test_bad_index_unit_fails_on_azimuth(bench_run):
+    code, report, _ = bench_run("--profile", str(UNITS / "bad-index.toml"))
+    assert code == 1
+    azimuth = [check(report, 0, n)["outcome"] for n in ("azimuth_rms_deg", "azimuth_mean_deg")]
+    assert "fail" in azimuth
+
+
+def test_selftest_fail_unit_fails_on_self_test_with_the_fault_named(bench_run):
+    code, report, _ = bench_run("--profile", str(UNITS / "selftest-fail.toml"), plan="quick.toml")
+    assert code == 1
+    self_test = check(report, 0, "self_test")
+    assert self_test["outcome"] == "fail"
+    assert "REBALANCE" in self_test["detail"]
+
+
+def test_four_units_on_one_table_each_get_their_own_verdict(bench_run):
+    started = time.monotonic()
+    bench_run("--profile", str(UNITS / "good.toml"), plan="quick.toml")
+    one_unit_s = time.monotonic() - started
+    profiles = ["good", "drifty", "bad-index", "good"]
+    args = [a for p in profiles for a in ("--profile", str(UNITS / f"{p}.toml"))]
+    started = time.monotonic()
+    code, report, _ = bench_run(*args, plan="quick.toml")
+    four_units_s = time.monotonic() - started
+    assert code == 1
+    verdicts = [u["verdict"] for u in sorted(report["units"], key=lambda u: u["slot"])]
+    assert verdicts[0] == "pass" and verdicts[3] == "pass"
+    assert verdicts[1] == "fail" and verdicts[2] == "fail"
+    assert len({u["serial"] for u in report["units"]}) == 4
+    assert four_units_s < 1.3 * one_unit_s, (four_units_s, one_unit_s)
+
+
+def test_station_without_tilt_axes_runs_the_level_part_and_says_what_it_skipped(bench_run):
+    code, report, _ = bench_run(
+        "--station", str(STATIONS / "level-only.toml"), "--profile", str(UNITS / "good.toml")
+    )
+    unit = report["units"][0]
+    measured = [m for m in unit["measurements"] if m["step"] == "orientation"]
+    assert measured and all(m["table"]["pitch_deg"] == 0 for m in measured)
+    skipped = [s["what"] for s in report["skipped"]]
+    assert "tilt_alarm" in skipped
+    assert sum(s.startswith("orientation") for s in skipped) == 12
+    assert code == 0
