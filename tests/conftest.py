@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from tests.postgres_server import PostgresServer, running_server, unavailable_reason
+from tests.system_services import unavailable
 
 
 @pytest.fixture(scope="session")
@@ -15,7 +16,7 @@ def postgres_server() -> Iterator[PostgresServer]:
     """A real PostgreSQL server on 127.0.0.1 for the session; skipped only if not installed."""
     reason = unavailable_reason()
     if reason is not None:
-        pytest.skip(reason)
+        unavailable(reason)
     with running_server() as server:
         yield server
 

@@ -17,13 +17,19 @@ from pathlib import Path
 import pytest
 
 from bench.report.html import write_html
+from tests.system_services import unavailable
 
 from .sample import build_sample
 
 CHROMIUM = shutil.which("chromium")
-pytestmark = pytest.mark.skipif(
-    CHROMIUM is None, reason="no chromium on PATH (Debian: apt-get install chromium)"
-)
+
+
+@pytest.fixture(autouse=True)
+def _needs_chromium() -> None:
+    if CHROMIUM is None:
+        unavailable("no chromium on PATH (Debian: apt-get install chromium)")
+
+
 WINDOW = (1280, 2000)
 
 
