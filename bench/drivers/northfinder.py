@@ -2,24 +2,33 @@
 
 The driver speaks in instrument time, like the unit: every wait is an instrument duration
 turned into wall time with the station's time scale, plus a small wall margin for the host's
-own scheduling. It never hides what the unit did: a reboot surfaces as `UnitRebooted`, a
-silent or lost unit as `UnitLost` (the run cannot go on: exit 3).
+own scheduling. It never hides what the unit did: a reboot surfaces as `UnitRebooted`, a port
+that went away and came back as `PortReopened` (both `OperationLost`: the caller may
+re-establish the unit and repeat what was lost), a silent or vanished unit as `UnitLost` and
+a refusal nobody expected as `UnitRefused` (the run cannot go on: exit 3).
+
+Commands are retransmitted by the link, events are not (A.2): an event the line corrupted is
+gone. Every wait for an event therefore has a fallback that asks the unit instead (STATUS,
+GET_RESULT), so a noisy line costs time, never the run.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import os
 import struct
+import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from bench.errors import RunAborted
 from protocol import messages as m
 from protocol.capture import CaptureWriter
-from protocol.link import Link, LinkClosed, LinkError, LinkTimeout, NakError
+from protocol.link import EventRecord, Link, LinkClosed, LinkError, LinkTimeout, NakError
 
 # ICD A.5, instrument seconds, with headroom for a unit that is slow but within spec.
 HELLO_AFTER_RESET_S = 2.0
@@ -27,23 +36,58 @@ SELF_TEST_REPORT_S = 75.0
 FIRST_NORTH_S = 240.0
 SELF_TEST_COMMANDED_S = 120.0
 RESULT_MARGIN_S = 10.0
+# While waiting for READY: a STATUS at every event, and this often (instrument s) without one.
+STATUS_POLL_S = 10.0
 # Host scheduling jitter does not scale with the time scale: always allow this much more.
 WALL_MARGIN_S = 1.0
+# A RESET (never retransmitted, A.6) lost on the line is sent again, this many times in all.
+RESET_ATTEMPTS = 3
+# Wall seconds a lost port or a silent unit gets to come back before the run is given up:
+# a USB adapter re-enumerates in one to three seconds, a reseated connector in less.
+RECONNECT_WINDOW_S = 10.0
+_REOPEN_POLL_S = 0.05
+# Commands that start something (or end the unit's life) are never sent twice by the driver;
+# the others are sent up to this many times, each time with the link's own retransmissions.
+NOT_REPEATABLE = frozenset({m.Measure, m.SelfTest, m.Reset, m.PowerOff})
+REPEATABLE_SENDS = 3
+MEASURING = frozenset({m.State.SAMPLING_A, m.State.INDEXING, m.State.SAMPLING_B, m.State.COMPUTING})
 
 Notify = Callable[[str, str], None]
 StateCallback = Callable[[str, int], None]
 
 
 class UnitLost(RunAborted):
-    """The unit stopped answering or its port went away."""
+    """The unit stopped answering or its port went away for good."""
 
 
-class UnitRebooted(Exception):
-    """A HELLO with a new BOOT_ID arrived while waiting: the operation was lost."""
+class UnitRefused(NakError, RunAborted):
+    """A NAK the operation cannot live with; still a NakError for callers that expect one."""
+
+    def __init__(self, url: str, refusal: NakError):
+        super().__init__(refusal.nak, refusal.command)
+        self.args = (f"{url}: {refusal}",)
+
+
+class OperationLost(RunAborted):
+    """The operation under way was lost; `NorthFinder.reestablish` and a repeat recover it.
+    Left unhandled it ends the run like any RunAborted (exit 3)."""
+
+
+class UnitRebooted(OperationLost):
+    """A new BOOT_ID appeared: whatever the unit was doing, and its latitude, are gone."""
 
     def __init__(self, boot_id: int):
         super().__init__(f"unit rebooted (BOOT_ID {boot_id:#010x})")
         self.boot_id = boot_id
+
+
+class PortReopened(OperationLost):
+    """The link died (port closed, or the unit fell silent) and was re-established."""
+
+    def __init__(self, url: str, reason: str, downtime_s: float):
+        super().__init__(f"{url}: {reason}; link back after {downtime_s:.2f} s")
+        self.reason = reason
+        self.downtime_s = downtime_s
 
 
 @dataclass
@@ -73,28 +117,54 @@ def stored_calibration_crc(eta_deg: float, mu_deg: float) -> int:
     return zlib.crc32(struct.pack("<dd", eta_deg, mu_deg))
 
 
-class NorthFinder:
-    """One unit on one serial link; `notify` and `on_state` report to the run as it goes."""
+def _state_name(state: m.State | int) -> str:
+    return state.name if isinstance(state, m.State) else str(state)
 
-    def __init__(self, link: Link, *, slot: int, time_scale: float):
-        self.link = link
+
+class NorthFinder:
+    """One unit on one serial link; `notify` and `on_state` report to the run as it goes.
+
+    With an `opener` (which opened the link and can open the port again), a link that dies
+    or falls silent is re-established for up to `reconnect_s` wall seconds before the unit
+    counts as lost; the driver then owns the opener's lock and capture.
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        *,
+        slot: int,
+        time_scale: float,
+        opener: PortOpener | None = None,
+        reconnect_s: float = RECONNECT_WINDOW_S,
+    ):
         self.slot = slot
         self.time_scale = time_scale
         self.capabilities = m.Capabilities(0)
         self.notify: Notify = lambda level, text: None
         self.on_state: StateCallback = lambda state, progress: None
-        link.subscribe(self._on_event)
-        link.on_boot_id(self._on_boot_id)
+        # The boot the bench's settings (latitude) were made in; another one means a reboot.
+        self.boot_id: int | None = None
+        self._opener = opener
+        self._reconnect_s = reconnect_s
+        self._last_result_id = 0
+        self._closed = False
+        self._earlier_links: list[dict[str, Any]] = []  # counters of links a reopen replaced
+        self._attach(link)
 
     # ------------------------------------------------------------------ plumbing
+
+    def _attach(self, link: Link) -> None:
+        self.link = link
+        link.subscribe(self._on_event)
+        link.on_boot_id(self._on_boot_id)
 
     def wall(self, instrument_s: float) -> float:
         return instrument_s / self.time_scale + WALL_MARGIN_S
 
     def _on_event(self, event: m.Packed, frame: Any) -> None:
         if isinstance(event, m.StateChange):
-            state = event.state.name if isinstance(event.state, m.State) else str(event.state)
-            self.on_state(state, event.progress_pct)
+            self.on_state(_state_name(event.state), event.progress_pct)
         else:
             fields = ", ".join(f"{k}={v}" for k, v in m.message_fields(event).items())
             self.notify("info", f"{m.msg_name(frame.msg_id)} REF {frame.ref}: {fields}")
@@ -103,29 +173,123 @@ class NorthFinder:
         if old is not None:
             self.notify("warn", f"new BOOT_ID {new:#010x} (was {old:#010x})")
 
-    def _exchange(self, command: m.Packed, **kwargs: Any) -> Any:
-        """One command; a NAK is the caller's business, a dead link ends the run."""
+    def _exchange(self, command: m.Packed, *, reply_optional: bool = False) -> Any:
+        """One command. A NAK is UnitRefused; a dead or silent link is re-established
+        (PortReopened) or ends the run (UnitLost). `reply_optional`: a timeout returns None.
+
+        A command that may be executed twice (a query, a setting) is sent again under a new
+        SEQ when the link's retransmissions all failed: on a noisy line a long reply can be
+        hit every time, while the unit itself is fine.
+        """
+        sends = 1 if reply_optional or type(command) in NOT_REPEATABLE else REPEATABLE_SENDS
+        send = 1
+        while True:
+            try:
+                return self._exchange_once(command)
+            except LinkTimeout as exc:
+                if reply_optional:
+                    return None
+                if self.link.counters().decoder.frames == 0:
+                    raise UnitLost(self._never_heard(exc)) from None
+                if send == sends:
+                    self._link_lost(f"no reply: {exc}")
+                send += 1
+
+    def _exchange_once(self, command: m.Packed) -> Any:
+        """One command as the link sends it; LinkTimeout is left to `_exchange`."""
         try:
-            return self.link.exchange(command, **kwargs)
+            return self.link.exchange(command)
         except NakError as nak:
             self.notify(
                 "warn", f"NAK {nak.nak.code!r} for {type(command).__name__}: {nak.nak.text}"
             )
+            raise UnitRefused(self.link.url, nak) from None
+        except LinkClosed as exc:
+            self._link_lost(str(exc))
+        except LinkTimeout:
             raise
-        except (LinkTimeout, LinkClosed) as exc:
-            raise UnitLost(f"{self.link.url}: {exc}") from None
         except LinkError as exc:
             raise UnitLost(f"{self.link.url}: {exc}") from None
 
-    def _wait(
-        self, predicate: Callable[[m.Packed, Any], bool], instrument_s: float, since: int, what: str
-    ) -> Any:
+    def _never_heard(self, timeout: LinkTimeout) -> str:
+        """Why a unit that never sent one good frame is silent, as far as the bytes tell."""
+        decoder = self.link.counters().decoder
+        if decoder.discarded_bytes:
+            return (
+                f"no valid frame from {self.link.url}: {decoder.discarded_bytes} bytes received, "
+                f"none decoded: wrong baud rate (configured {self.link.baudrate})?"
+            )
+        return f"no answer from {self.link.url}: nothing received ({timeout}); unit off?"
+
+    def _link_lost(self, reason: str) -> NoReturn:
+        """Reopen the port (if it died) and wait for the unit to answer, within the reconnect
+        window; then PortReopened, for the caller to re-establish and repeat. Else UnitLost."""
+        url = self.link.url
+        reason = reason.removeprefix(f"{url}: ")
+        if self._closed or self._opener is None:
+            raise UnitLost(f"{url}: {reason}")
+        self.notify("warn", f"link lost: {reason}")
+        started = time.monotonic()
+        deadline = started + self._reconnect_s
+        while time.monotonic() < deadline:
+            if self._closed:
+                break
+            if self._answers():
+                raise PortReopened(url, reason, time.monotonic() - started)
+            time.sleep(_REOPEN_POLL_S)
+        raise UnitLost(f"{url}: {reason}; not back within {self._reconnect_s:g} s")
+
+    def _answers(self) -> bool:
+        """One try at the link: GET_STATUS, after reopening the port if it is closed."""
+        try:
+            self.link.exchange(m.GetStatus(), retries=0)
+            return True
+        except NakError:
+            return True  # a refusal is an answer
+        except LinkClosed:
+            self._reopen_port()
+        except LinkError:
+            pass  # still silent, or the reply was garbled
+        return False
+
+    def _reopen_port(self) -> None:
+        assert self._opener is not None
+        try:
+            fresh = self._opener()
+        except LinkError:
+            return  # not back yet
+        self.link.close()
+        self._earlier_links.append(self.link.counters().as_dict())
+        self._attach(fresh)
+        if self._closed:  # closed by the run while the port was being reopened
+            fresh.close()
+
+    def _event(
+        self, predicate: Callable[[m.Packed, Any], bool], instrument_s: float, since: int
+    ) -> EventRecord | None:
+        """The first matching event at or after `since`, or None if none came in time."""
         try:
             return self.link.wait_for_event(predicate, self.wall(instrument_s), since=since)
         except LinkTimeout:
-            raise UnitLost(f"{self.link.url}: no {what} within {instrument_s:g} s") from None
+            return None
+        except LinkClosed as exc:
+            self._link_lost(str(exc))
         except LinkError as exc:
             raise UnitLost(f"{self.link.url}: {exc}") from None
+
+    def _status(self) -> m.Status:
+        return self._exchange(m.GetStatus()).reply
+
+    def _check_boot(self, *, ask: bool = False) -> None:
+        """UnitRebooted if the unit runs another boot than the bench's settings were made in;
+        `ask` asks for STATUS first, for when a HELLO may have been lost on the line."""
+        if ask:
+            self._status()
+        current = self.link.boot_id
+        if self.boot_id is None:
+            self.boot_id = current
+        elif current is not None and current != self.boot_id:
+            raise UnitRebooted(current)
 
     # ------------------------------------------------------------------ operations
 
@@ -140,43 +304,85 @@ class NorthFinder:
         The latitude goes in during spin-up, as an operator would dial it; the time to first
         north runs from HELLO to the automatic RESULT, in instrument time.
         """
-        cursor = self.link.event_cursor()
-        if reset:
-            self._exchange(m.Reset())
-        hello_record = self._wait(
-            lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, cursor, "HELLO"
-        )
-        after_hello = hello_record.index + 1
+        hello, hello_at, cursor = self._reset() if reset else self._hello_of_power_up()
+        self.boot_id = hello.boot_id
         self.set_latitude(latitude_deg)
         info = self.identify()
-        report = self._wait(
-            lambda e, f: isinstance(e, m.SelfTestReport) and f.ref == 0,
-            SELF_TEST_REPORT_S,
-            after_hello,
-            "power-on SELF_TEST_REPORT",
+        report = self._event(
+            lambda e, f: isinstance(e, m.SelfTestReport) and f.ref == 0, SELF_TEST_REPORT_S, cursor
         )
-        self_test = self_test_dict(report.message)
-        # READY follows the report at 60 s, passed or not (A.6); commands need READY.
-        self._wait(
-            lambda e, f: isinstance(e, m.StateChange) and e.state == m.State.READY,
-            SELF_TEST_REPORT_S,
-            after_hello,
-            "state READY",
-        )
+        self_test = self_test_dict(report.message) if report else self._self_test_from_status()
         auto_result = None
         first_north = None
         if self_test["passed"] and m.Capabilities.AUTO_MEASURE in self.capabilities:
-            result = self._wait(
-                lambda e, f: isinstance(e, m.ResultEvent) and m.ResultFlags.AUTO in e.flags,
-                FIRST_NORTH_S,
-                after_hello,
-                "automatic first RESULT",
+            auto_result, result_at = self._first_north(cursor)
+            if result_at is not None:
+                first_north = round((result_at - hello_at) * self.time_scale, 3)
+        else:
+            self._until_ready(None, abort=False)  # the report comes before READY (A.5)
+        return PowerOnOutcome(hello, info, self_test, auto_result, first_north)
+
+    def _reset(self) -> tuple[m.Hello, float, int]:
+        """RESET until a new boot shows: its HELLO, or STATUS with a new BOOT_ID when the line
+        lost the HELLO. Returns the HELLO, when it came (host seconds) and the cursor after."""
+        before = self.identify()  # first contact: a silent or garbled line ends the run here
+        for _ in range(RESET_ATTEMPTS):
+            cursor = self.link.event_cursor()
+            # A.6: RESET is never retransmitted; the HELLO that follows is its answer.
+            self._exchange(m.Reset(), reply_optional=True)
+            record = self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, cursor)
+            if record is not None:
+                return record.message, record.received_at, record.index + 1
+            status = self._status()
+            if status.boot_id != before.boot_id:
+                self.notify("warn", "HELLO lost on the line; the new boot shows in STATUS")
+                hello_at = time.monotonic() - status.uptime_ms / 1000 / self.time_scale
+                hello = m.Hello(
+                    status.boot_id, before.serial, before.firmware, before.protocol_version
+                )
+                return hello, hello_at, cursor
+        raise UnitLost(f"{self.link.url}: no new boot after {RESET_ATTEMPTS} RESET commands")
+
+    def _hello_of_power_up(self) -> tuple[m.Hello, float, int]:
+        cursor = self.link.event_cursor()
+        record = self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, cursor)
+        if record is None:
+            raise UnitLost(f"{self.link.url}: no HELLO within {HELLO_AFTER_RESET_S:g} s")
+        return record.message, record.received_at, record.index + 1
+
+    def _first_north(self, cursor: int) -> tuple[dict[str, Any] | None, float | None]:
+        """The automatic RESULT and when it came; if the line lost it, GET_RESULT and the
+        time of the READY state the unit sends just before it (None if that went too)."""
+        record = self._event(
+            lambda e, f: isinstance(e, m.ResultEvent) and m.ResultFlags.AUTO in e.flags,
+            FIRST_NORTH_S,
+            cursor,
+        )
+        if record is not None:
+            result = m.message_fields(record.message)
+            self._last_result_id = max(self._last_result_id, result["result_id"])
+            return result, record.received_at
+        result = self._lost_result(auto=True)
+        ready_at = None
+        measuring = False
+        for event in self.link.events_since(cursor):
+            if isinstance(event.message, m.StateChange):
+                if event.message.state in MEASURING:
+                    measuring = True
+                elif event.message.state == m.State.READY and measuring:
+                    ready_at = event.received_at
+        return result, ready_at
+
+    def _self_test_from_status(self) -> dict[str, Any]:
+        """A SELF_TEST_REPORT lost on the line: STATUS still says passed or not, not which."""
+        status = self._status()
+        if status.state != m.State.READY:
+            raise UnitLost(
+                f"{self.link.url}: no SELF_TEST_REPORT, unit in state {_state_name(status.state)}"
             )
-            auto_result = m.message_fields(result.message)
-            first_north = round(
-                (result.received_at - hello_record.received_at) * self.time_scale, 3
-            )
-        return PowerOnOutcome(hello_record.message, info, self_test, auto_result, first_north)
+        self.notify("warn", "SELF_TEST_REPORT lost on the line; outcome read from STATUS")
+        passed = m.StatusFlags.SELF_TEST_PASSED in status.flags
+        return {"passed": passed, "faults": [], "from_status": True}
 
     def set_latitude(self, latitude_deg: float) -> float:
         return self._exchange(m.SetLatitude(latitude_deg)).reply.latitude_deg
@@ -194,38 +400,72 @@ class NorthFinder:
         cursor = self.link.event_cursor()
         exchange = self._exchange(m.SelfTest())
         expected_s = exchange.reply.expected_ms / 1000
-        report = self._wait(
+        report = self._event(
             lambda e, f: isinstance(e, m.SelfTestReport) and f.ref == exchange.seq,
             max(expected_s * 1.5, SELF_TEST_COMMANDED_S),
             cursor,
-            "SELF_TEST_REPORT",
         )
-        return self_test_dict(report.message)
+        return self_test_dict(report.message) if report else self._self_test_from_status()
 
     def measure(self, sample_ms: int) -> MeasurementOutcome:
-        """MEASURE, its RESULT (REF = its SEQ), then RAW, the calibration and the samples."""
+        """MEASURE, its RESULT (REF = its SEQ), then RAW, the calibration and the samples.
+
+        UnitRebooted if the unit rebooted before or during any of it: the result's raw data
+        lived in RAM, so the measurement must be repeated.
+        """
+        self._check_boot()
         cursor = self.link.event_cursor()
-        exchange = self._exchange(m.Measure(sample_ms))
+        try:
+            exchange = self._exchange(m.Measure(sample_ms))
+        except UnitRefused:
+            self._check_boot(ask=True)  # NOT_READY or BUSY from a unit that rebooted since
+            raise
         expected_s = exchange.reply.expected_ms / 1000
-        record = self._wait(
+        record = self._event(
             lambda e, f: (
                 (isinstance(e, m.ResultEvent) and f.ref == exchange.seq) or isinstance(e, m.Hello)
             ),
             expected_s * 1.2 + RESULT_MARGIN_S,
             cursor,
-            "RESULT",
         )
-        if isinstance(record.message, m.Hello):
+        if record is not None and isinstance(record.message, m.Hello):
             raise UnitRebooted(record.message.boot_id)
-        result = m.message_fields(record.message)
-        raw = self.raw(result["result_id"])
-        samples = self.samples(result["result_id"], raw) if raw else []
-        return MeasurementOutcome(result, raw, self.calibration(), samples)
+        result = m.message_fields(record.message) if record else self._lost_result(auto=False)
+        self._last_result_id = max(self._last_result_id, result["result_id"])
+        try:
+            raw = self.raw(result["result_id"])
+            samples = self.samples(result["result_id"], raw) if raw else []
+            calibration = self.calibration()
+        except UnitRefused:
+            self._check_boot(ask=True)  # NO_RESULT: the results went with a reboot
+            raise
+        self._check_boot()
+        return MeasurementOutcome(result, raw, calibration, samples)
+
+    def _lost_result(self, *, auto: bool) -> dict[str, Any]:
+        """The RESULT event did not come: if the unit is READY in the same boot, the latest
+        result is the one the line lost (one host, stop-and-wait); else the unit is lost."""
+        status = self._status()
+        self._check_boot()
+        if status.state != m.State.READY:
+            raise UnitLost(
+                f"{self.link.url}: no RESULT in time, unit in state {_state_name(status.state)}"
+            )
+        try:
+            result = self._exchange(m.GetResult()).reply
+        except UnitRefused:
+            self._check_boot(ask=True)
+            raise
+        if (m.ResultFlags.AUTO in result.flags) != auto or result.result_id <= self._last_result_id:
+            raise UnitLost(f"{self.link.url}: no RESULT in time, and GET_RESULT has none newer")
+        self.notify("warn", f"RESULT {result.result_id} lost on the line; read with GET_RESULT")
+        return m.message_fields(result)
 
     def raw(self, result_id: int) -> list[dict[str, Any]] | None:
         try:
             reply = self._exchange(m.GetRaw(result_id)).reply
         except NakError:
+            self._check_boot(ask=True)  # a reboot emptied the results; else there is no RAW
             return None
         return [m.message_fields(position) for position in reply.positions]
 
@@ -262,26 +502,44 @@ class NorthFinder:
                 )
         return {**m.message_fields(read_back), "verified": True}
 
-    def recover(self, latitude_deg: float) -> None:
-        """After a reboot: latitude again, wait for READY, abort the automatic measurement."""
-        self.set_latitude(latitude_deg)
-        for _ in range(int(FIRST_NORTH_S)):
-            status = self._exchange(m.GetStatus()).reply
-            if status.state == m.State.READY:
-                return
-            if status.state in (m.State.SAMPLING_A, m.State.INDEXING, m.State.SAMPLING_B):
-                cursor = self.link.event_cursor()
-                self._exchange(m.Abort())
-                self._wait(
-                    lambda e, f: isinstance(e, m.ResultEvent) and m.ResultFlags.ABORTED in e.flags,
-                    RESULT_MARGIN_S,
-                    cursor,
-                    "ABORTED RESULT",
-                )
-                continue
+    def reestablish(self, latitude_deg: float, serial: str) -> int:
+        """After a reboot, a reopened port or at a resumed run: the same unit (by serial, when
+        one is known), its latitude again, READY. Returns the BOOT_ID it now runs."""
+        info = self.identify()
+        if serial and info.serial != serial:
+            raise UnitLost(
+                f"{self.link.url}: another unit answers (serial {info.serial!r}, "
+                f"expected {serial!r})"
+            )
+        return self.recover(latitude_deg)
+
+    def recover(self, latitude_deg: float) -> int:
+        """Wait for READY (a reboot's power-on sequence), aborting a measurement the unit runs
+        on its own or that a lost link left running; the latitude again for every new boot.
+        Returns the BOOT_ID."""
+        return self._until_ready(latitude_deg, abort=True)
+
+    def _until_ready(self, latitude_deg: float | None, *, abort: bool) -> int:
+        """STATUS at every event (the unit sends one at each change of state) and at least
+        every STATUS_POLL_S, until READY. `abort`: end a measurement found running;
+        `latitude_deg`: sent once in each boot."""
+        latitude_sent_in: int | None = None
+        deadline = time.monotonic() + self.wall(FIRST_NORTH_S)
+        while time.monotonic() < deadline:
             cursor = self.link.event_cursor()
-            self._wait_quietly(cursor, 1.0)
-        raise UnitLost(f"{self.link.url}: unit did not become READY after a reboot")
+            status = self._status()
+            if status.state in MEASURING:
+                if abort:
+                    self._exchange(m.Abort())  # its ABORTED RESULT may be lost: STATUS tells
+            else:
+                if latitude_deg is not None and latitude_sent_in != status.boot_id:
+                    self.set_latitude(latitude_deg)
+                    latitude_sent_in = status.boot_id
+                if status.state == m.State.READY:
+                    self.boot_id = status.boot_id
+                    return status.boot_id
+            self._wait_quietly(cursor, STATUS_POLL_S)
+        raise UnitLost(f"{self.link.url}: unit did not become READY")
 
     def _wait_quietly(self, cursor: int, instrument_s: float) -> None:
         """Sleep until the next event or `instrument_s`, whichever comes first."""
@@ -291,20 +549,104 @@ class NorthFinder:
             )
 
     def link_counters(self) -> dict[str, Any]:
-        return self.link.counters().as_dict()
+        """The link's counters, those of every link the port had in this run added in."""
+        total = self.link.counters().as_dict()
+        for earlier in self._earlier_links:
+            total = _added(total, earlier)
+        return total
 
     def close(self) -> None:
+        """Close the link for good: an operation still under way ends with UnitLost."""
+        self._closed = True
         self.link.close()
+        if self._opener is not None:
+            self._opener.close()
+
+
+def _added(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """Two counter dicts (nested, as LinkCounters.as_dict gives them) added key by key."""
+    return {
+        key: _added(value, b[key]) if isinstance(value, dict) else value + b[key]
+        for key, value in a.items()
+    }
+
+
+class PortOpener:
+    """Opens one unit's port with an exclusive lock and the run's capture, again on demand.
+
+    The lock is the one pyserial's `exclusive=True` takes (flock): a second bench, or a
+    terminal program that locks, on the same port would steal replies; it gets "busy" instead.
+    """
+
+    def __init__(self, port: str, baudrate: int, *, slot: int, capture: CaptureWriter):
+        self.port = port
+        self.baudrate = baudrate
+        self.slot = slot
+        self.capture = capture
+        self._lock_fd: int | None = None
+
+    def __call__(self) -> Link:
+        self.release()
+        self._lock_fd = self._lock()
+        try:
+            return Link(self.port, self.baudrate, capture=self.capture)
+        except LinkError:
+            self.release()
+            raise
+
+    def _lock(self) -> int | None:
+        if "://" in self.port:
+            return None  # a network URL: nothing local to lock
+        try:
+            fd = os.open(self.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError as exc:
+            raise LinkError(f"cannot open {self.port}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise LinkError(
+                f"{self.port} is busy: another program holds it (exclusive lock)"
+            ) from None
+        return fd
+
+    def release(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def close(self) -> None:
+        self.release()
+        self.capture.close()
+
+
+def fresh_capture_path(capture_dir: Path, slot: int) -> Path:
+    """capture-slotN.nbcap, or -2, -3... when a resumed run finds the earlier ones."""
+    path = capture_dir / f"capture-slot{slot}.nbcap"
+    number = 1
+    while path.exists():
+        number += 1
+        path = capture_dir / f"capture-slot{slot}-{number}.nbcap"
+    return path
 
 
 def open_unit(
-    port: str, baudrate: int, *, slot: int, time_scale: float, capture_dir: Path
+    port: str,
+    baudrate: int,
+    *,
+    slot: int,
+    time_scale: float,
+    capture_dir: Path,
+    reconnect_s: float = RECONNECT_WINDOW_S,
 ) -> NorthFinder:
-    """Open the unit's link with a capture of every byte in `capture_dir`."""
-    capture = CaptureWriter(capture_dir / f"capture-slot{slot}.nbcap")
+    """Open the unit's link, locked, with a capture of every byte in `capture_dir`."""
+    capture = CaptureWriter(fresh_capture_path(capture_dir, slot))
+    opener = PortOpener(port, baudrate, slot=slot, capture=capture)
     try:
-        link = Link(port, baudrate, capture=capture)
+        link = opener()
     except LinkError as exc:
         capture.close()
         raise UnitLost(f"slot {slot}: {exc}") from None
-    return NorthFinder(link, slot=slot, time_scale=time_scale)
+    return NorthFinder(
+        link, slot=slot, time_scale=time_scale, opener=opener, reconnect_s=reconnect_s
+    )

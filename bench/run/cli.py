@@ -6,14 +6,16 @@ import argparse
 import sys
 from pathlib import Path
 
+from bench.drivers.northfinder import RECONNECT_WINDOW_S
 from bench.errors import BadInput
 from bench.run.checks import exit_code
 from bench.run.outputs import checks_table
-from bench.run.session import Bench, RunOptions, run_session
+from bench.run.session import Bench, RunOptions, run_session, stop_signals_raise
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
 DEFAULT_PLAN = FIXTURES / "plans" / "acceptance.toml"
 EMULATOR_STATION = FIXTURES / "stations" / "emulator.toml"
+MAX_RECONNECT_S = 3600.0
 
 
 class _Parser(argparse.ArgumentParser):
@@ -65,6 +67,13 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
         "--db", metavar="URL", help="results database: a SQLite path or postgresql://..."
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--reconnect-s",
+        type=float,
+        default=RECONNECT_WINDOW_S,
+        metavar="S",
+        help=f"wall seconds a lost serial port gets to come back (default {RECONNECT_WINDOW_S:g})",
+    )
 
 
 def options_from(args: argparse.Namespace, plan: Path) -> RunOptions:
@@ -84,6 +93,10 @@ def options_from(args: argparse.Namespace, plan: Path) -> RunOptions:
         )
     if args.units < 1:
         raise BadInput(f"--units: must be at least 1 (value: {args.units})")
+    if not 0 <= args.reconnect_s <= MAX_RECONNECT_S:
+        raise BadInput(
+            f"--reconnect-s: must be within 0..{MAX_RECONNECT_S:g} (value: {args.reconnect_s})"
+        )
     overrides = {
         key: value
         for key, value in {
@@ -109,6 +122,7 @@ def options_from(args: argparse.Namespace, plan: Path) -> RunOptions:
         db_url=args.db,
         resume=getattr(args, "resume", None),
         progress=not args.no_progress,
+        reconnect_s=args.reconnect_s,
     )
 
 
@@ -125,11 +139,17 @@ def main(argv: list[str] | None = None) -> int:
         "--resume", type=Path, metavar="RUN_DIR", help="complete an interrupted run"
     )
     add_station_options(parser)
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    options = options_from(args, args.plan)
+    # Ctrl-C before the run begins interrupts like any other; once it has ended (report
+    # written or not) a late one only notes itself instead of cutting the exit short.
+    with stop_signals_raise() as signals:
+        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+        options = options_from(args, args.plan)
 
-    def work(bench: Bench) -> None:
-        bench.sequencer.run()
+        def work(bench: Bench) -> None:
+            bench.sequencer.run()
 
-    report, run_dir = run_session("run", options, work)
-    return finish(report, run_dir)
+        try:
+            report, run_dir = run_session("run", options, work)
+        finally:
+            signals.defer()
+        return finish(report, run_dir)

@@ -8,17 +8,25 @@ every orientation: the table moves only when every unit has stored its result.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
 
 from bench import model
-from bench.drivers.northfinder import MeasurementOutcome, NorthFinder, UnitRebooted
+from bench.drivers.northfinder import (
+    MeasurementOutcome,
+    NorthFinder,
+    OperationLost,
+    PortReopened,
+    UnitRebooted,
+)
 from bench.drivers.ratetable import RateTable
 from bench.errors import RunAborted
 from bench.run import evaluate
@@ -31,7 +39,8 @@ from bench.run.verdict import unit_checks, unit_statistics
 
 T = TypeVar("T")
 
-# A unit that reboots in the middle of a measurement gets this many tries at it.
+# A unit that reboots, or whose port goes away, in the middle of a measurement or its power-on
+# gets this many tries at it.
 MEASUREMENT_ATTEMPTS = 3
 # The tilt alarm needs a flag, not an azimuth: the shortest sample MEASURE takes is enough.
 TILT_ALARM_SAMPLE_S = 1.0
@@ -82,6 +91,7 @@ class Sequencer:
         time_scale: float,
         power_control: bool,
         on_progress: Callable[[str], None] = lambda _: None,
+        atomic: Callable[[], AbstractContextManager[None]] = contextlib.nullcontext,
     ):
         self.plan = plan
         self.table = table
@@ -94,6 +104,8 @@ class Sequencer:
         self.time_scale = time_scale
         self.power_control = power_control
         self.on_progress = on_progress
+        # Around each record: the journal line and the state change happen both or neither.
+        self.atomic = atomic
         self._t0 = time.monotonic()
         self._pool = ThreadPoolExecutor(max_workers=max(1, len(self.sessions)))
 
@@ -104,19 +116,28 @@ class Sequencer:
 
     def record(self, kind: str, **fields: Any) -> None:
         """Durable first, then in memory: the journal is the truth a resume rebuilds from."""
-        self.journal.append(kind, **fields)
-        self.state.apply({"kind": kind, **fields})
+        with self.atomic():
+            self.journal.append(kind, **fields)
+            self.state.apply({"kind": kind, **fields})
 
     def timeline(self, what: str, slot: int | None = None) -> None:
         self.record(
             "timeline", entry={"t_wall_s": round(self.elapsed(), 4), "slot": slot, "what": what}
         )
 
-    def unit_event(self, slot: int, kind: str, detail: str, level: str = "info") -> None:
+    def unit_event(
+        self, slot: int, kind: str, detail: str, level: str = "info", **numbers: float
+    ) -> None:
+        """A fact about one unit for the report's events; `numbers` go in beside the text."""
         self.record(
             "event",
             slot=slot,
-            event={"t_wall_s": round(self.elapsed(), 4), "kind": kind, "detail": detail},
+            event={
+                "t_wall_s": round(self.elapsed(), 4),
+                "kind": kind,
+                "detail": detail,
+                **numbers,
+            },
         )
         self.observer.protocol_event(self.elapsed(), slot, level, f"{kind}: {detail}")
 
@@ -144,7 +165,7 @@ class Sequencer:
             getattr(self, f"step_{step}")()
 
     def step_power_on(self) -> None:
-        if all(self.unit(s.slot).time_to_first_north_s is not None for s in self.sessions):
+        if all(self.powered_on(s) for s in self.sessions):
             return  # a resumed run keeps the power-on it measured
         first = self.first_orientation()
         if first is not None:
@@ -155,8 +176,10 @@ class Sequencer:
 
     def _power_on_unit(self, session: UnitSession) -> None:
         slot = session.slot
-        outcome = session.driver.power_on(self.latitude_deg)
-        self.record("boot", slot=slot, boot_id=outcome.hello.boot_id)
+        outcome, _ = self.through_lost_operations(
+            session, "power-on", lambda: session.driver.power_on(self.latitude_deg), recover=False
+        )
+        self.note_boot(slot, outcome.hello.boot_id)
         self.record(
             "unit",
             slot=slot,
@@ -175,6 +198,8 @@ class Sequencer:
         self.timeline(f"first north after {outcome.time_to_first_north_s} s", slot)
 
     def step_self_test(self) -> None:
+        pending = [s for s in self.sessions if "commanded" not in self.unit(s.slot).self_test]
+
         def commanded(session: UnitSession) -> None:
             report = session.driver.self_test()
             unit = self.unit(session.slot)
@@ -191,7 +216,8 @@ class Sequencer:
                     session.slot, "self_test", f"failed: {', '.join(report['faults'])}", "error"
                 )
 
-        self.each_unit(commanded)
+        if pending:  # a resumed run keeps the self-test it made
+            self.each_unit(commanded, pending)
 
     def step_latitude_range(self) -> None:
         latitude = self.plan.latitude_range.latitude_deg
@@ -201,7 +227,9 @@ class Sequencer:
             self.record("unit", slot=session.slot, fields={"latitude_range": answer})
             session.driver.set_latitude(self.latitude_deg)
 
-        self.each_unit(probe)
+        pending = [s for s in self.sessions if self.unit(s.slot).latitude_range is None]
+        if pending:  # a resumed run keeps the answer it had
+            self.each_unit(probe, pending)
 
     def step_orientations(self) -> None:
         orientations = self.orientations()
@@ -313,7 +341,9 @@ class Sequencer:
         """One measurement of one unit, repeated after a reboot, stored before returning."""
         slot = session.slot
         started = utc_now()
-        outcome, attempts = self._measure_through_reboots(session, step, sample_s)
+        outcome, attempts = self.through_lost_operations(
+            session, step, lambda: session.driver.measure(round(sample_s * 1000))
+        )
         record = self.evaluate(
             session, step, orientation, repeat, started, table, outcome, attempts
         )
@@ -323,26 +353,76 @@ class Sequencer:
             if samples:
                 self.observer.samples(slot, outcome.result["result_id"], position, samples)
 
-    def _measure_through_reboots(
-        self, session: UnitSession, step: str, sample_s: float
-    ) -> tuple[MeasurementOutcome, int]:
-        """MEASURE until a result comes without the unit rebooting in between."""
-        for attempt in range(1, MEASUREMENT_ATTEMPTS + 1):
+    def through_lost_operations(
+        self,
+        session: UnitSession,
+        what: str,
+        operation: Callable[[], T],
+        *,
+        recover: bool = True,
+    ) -> tuple[T, int]:
+        """`operation` until it completes without the unit rebooting or its port going away
+        in between; each loss and each recovery is an event. With `recover` the unit is
+        re-established first (same serial, latitude, READY); power-on needs none, it RESETs."""
+        attempt, lost_at, downtime_s = 1, 0.0, 0.0
+        while True:
             try:
-                return session.driver.measure(round(sample_s * 1000)), attempt
-            except UnitRebooted as reboot:
-                self.record("boot", slot=session.slot, boot_id=reboot.boot_id)
-                self.unit_event(
-                    session.slot,
-                    "reboot",
-                    f"new BOOT_ID {reboot.boot_id:#010x} during {step}; "
-                    "latitude re-sent, measurement repeated",
-                    "warn",
-                )
-                session.driver.recover(self.latitude_deg)
-        raise RunAborted(
-            f"slot {session.slot}: unit rebooted {MEASUREMENT_ATTEMPTS} times in one measurement"
-        )
+                if attempt > 1:
+                    if recover:
+                        self.reestablish(session)
+                    recovery_s = downtime_s + time.monotonic() - lost_at
+                    self.unit_event(
+                        session.slot,
+                        "recovered",
+                        f"unit back {recovery_s:.2f} s after the loss; {what} repeated",
+                        "warn",
+                        recovery_s=round(recovery_s, 3),
+                    )
+                return operation(), attempt
+            except OperationLost as lost:
+                lost_at = time.monotonic()
+                downtime_s = lost.downtime_s if isinstance(lost, PortReopened) else 0.0
+                self._record_loss(session.slot, what, lost)
+                if attempt == MEASUREMENT_ATTEMPTS:
+                    raise RunAborted(
+                        f"slot {session.slot}: {what} lost {attempt} times in a row: {lost}"
+                    ) from None
+                attempt += 1
+
+    def _record_loss(self, slot: int, what: str, lost: OperationLost) -> None:
+        if isinstance(lost, UnitRebooted):
+            self.note_boot(slot, lost.boot_id)
+            detail = f"new BOOT_ID {lost.boot_id:#010x} during {what}"
+            self.unit_event(slot, "reboot", detail, "warn")
+        elif isinstance(lost, PortReopened):
+            detail = f"{lost} during {what}"
+            self.unit_event(slot, "link", detail, "warn", downtime_s=round(lost.downtime_s, 3))
+        else:
+            self.unit_event(slot, "lost", f"{lost} during {what}", "warn")
+
+    def reestablish(self, session: UnitSession) -> None:
+        """The unit back to where the run left it: same serial, latitude, READY, boot noted."""
+        unit = self.unit(session.slot)
+        boot_id = session.driver.reestablish(self.latitude_deg, unit.serial)
+        self.note_boot(session.slot, boot_id)
+        self.timeline(f"unit re-established, BOOT_ID {boot_id:#010x}, latitude sent", session.slot)
+
+    def reestablish_all(self) -> None:
+        """A resumed run meets its units again, except those whose power-on is still to come."""
+        power_on_step = "power_on" in self.plan.steps
+        sessions = [s for s in self.sessions if self.powered_on(s) or not power_on_step]
+        if sessions:
+            self.each_unit(self.reestablish, sessions)
+
+    def powered_on(self, session: UnitSession) -> bool:
+        """True once the power-on step has recorded its self-test report for this unit."""
+        return "power_on" in self.unit(session.slot).self_test
+
+    def note_boot(self, slot: int, boot_id: int) -> None:
+        """Record a BOOT_ID the report does not have as this unit's latest yet."""
+        boot_ids = self.unit(slot).boot_ids
+        if not boot_ids or boot_ids[-1] != boot_id:
+            self.record("boot", slot=slot, boot_id=boot_id)
 
     def evaluate(
         self,
@@ -414,7 +494,8 @@ class Sequencer:
             self.observer.unit_finished(session.slot, unit.as_report())
 
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        """Wait for the units' threads; close their drivers first if one may still be busy."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def with_sample_spread(

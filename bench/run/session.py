@@ -23,10 +23,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bench import __version__, model
+from bench.config.loader import load_toml
 from bench.config.plan import Plan, load_plan
 from bench.config.station import Station, load_station, with_overrides
 from bench.config.table_map import load_table_map
-from bench.drivers.northfinder import NorthFinder, open_unit
+from bench.drivers.northfinder import RECONNECT_WINDOW_S, NorthFinder, open_unit
 from bench.drivers.ratetable import RateTable
 from bench.errors import BadInput, BenchError, RunAborted
 from bench.run import evaluate
@@ -42,6 +43,7 @@ if TYPE_CHECKING:
     from bench.emulator.runner import EmulatorHandle
 
 STAGING = ".staging"
+TABLE_MAP_COPY = "table-map.toml"
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
 
 
@@ -64,6 +66,8 @@ class RunOptions:
     db_url: str | None = None
     resume: Path | None = None
     progress: bool = True
+    # Wall seconds a unit's lost port (or a silent unit) gets to come back.
+    reconnect_s: float = RECONNECT_WINDOW_S
     # A running in-process emulator to use instead of starting one (calibrate --verify).
     emulator: EmulatorHandle | None = None
 
@@ -102,19 +106,56 @@ def unit_spec(plan: Plan) -> model.UnitSpec:
     )
 
 
+class StopSignals:
+    """SIGINT and SIGTERM become Interrupted in the main thread, so `finally` blocks run.
+
+    Inside `held()` (a fact going to the journal and to the state, which must not be split)
+    a signal waits for the block's end. Once the run is ending (`defer()`: the table told to
+    stop, the journal closed, the report written) a signal only notes itself: a second Ctrl-C
+    must not cut the partial report short.
+    """
+
+    def __init__(self) -> None:
+        self.deferred = False
+        self.pending: str | None = None
+        self._held = 0
+
+    def handler(self, signum: int, _frame: object) -> None:
+        self.pending = signal.Signals(signum).name
+        if not self.deferred and not self._held:
+            self._raise_pending()
+
+    def _raise_pending(self) -> None:
+        name, self.pending = self.pending, None
+        raise Interrupted(f"interrupted by {name}")
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield  # signals interrupt the main thread only
+            return
+        self._held += 1
+        try:
+            yield
+        finally:
+            self._held -= 1
+        if self.pending and not self._held and not self.deferred:
+            self._raise_pending()
+
+    def defer(self) -> None:
+        self.deferred = True
+
+
 @contextlib.contextmanager
-def stop_signals_raise() -> Iterator[None]:
-    """SIGINT and SIGTERM become Interrupted in the main thread, so `finally` blocks run."""
-
-    def handler(signum: int, _frame: object) -> None:
-        raise Interrupted(f"interrupted by {signal.Signals(signum).name}")
-
+def stop_signals_raise() -> Iterator[StopSignals]:
+    """Install StopSignals' handler for SIGINT and SIGTERM (main thread only) while inside."""
+    signals = StopSignals()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield signals
         return
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, signals.handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield
+        yield signals
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
@@ -240,7 +281,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     if resume_state is not None and resume_state.header["plan"]["sha256"] != plan.sha256:
         raise BadInput(f"{options.plan_path}: plan changed since the run started (sha256)")
 
-    with stop_signals_raise(), emulator_for(options, station) as station:
+    with stop_signals_raise() as signals, emulator_for(options, station) as station:
         run_id = resume_state.header["run_id"] if resume_state else new_run_id()
         staging = options.resume or options.out_dir / STAGING / run_id
         staging.mkdir(parents=True, exist_ok=True)
@@ -258,6 +299,12 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
         sequencer: Sequencer | None = None
         run_dir = staging
         failure: BaseException | None = None
+
+        def record(kind: str, **fields: Any) -> None:
+            with signals.held():
+                journal.append(kind, **fields)
+                state.apply({"kind": kind, **fields})
+
         try:
             table.connect()
             drivers = [
@@ -267,25 +314,21 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                     slot=unit.slot,
                     time_scale=station.time_scale,
                     capture_dir=staging,
+                    reconnect_s=options.reconnect_s,
                 )
                 for unit in station.units
             ]
             if resume_state is None:
+                # The copies first: a journal with a header is a run that can be resumed.
+                shutil.copyfile(options.plan_path, staging / "plan.toml")
+                shutil.copyfile(options.station_path, staging / "station.toml")
+                shutil.copyfile(station.table.map, staging / TABLE_MAP_COPY)
                 header = _report_header(run_id, command, station, plan, options)
-                journal.append(
+                record(
                     "header",
                     header=header,
                     units=[{"slot": u.slot, "port": u.port} for u in station.units],
                 )
-                state.apply(
-                    {
-                        "kind": "header",
-                        "header": header,
-                        "units": [{"slot": u.slot, "port": u.port} for u in station.units],
-                    }
-                )
-                shutil.copyfile(options.plan_path, staging / "plan.toml")
-                shutil.copyfile(options.station_path, staging / "station.toml")
             observer = ObserverGroup(
                 build_observers(options, run_id, staging, _expected_measurements(plan, station))
             )
@@ -317,47 +360,45 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 latitude_deg=station.latitude_deg,
                 time_scale=station.time_scale,
                 power_control=table_map.coils is not None,
+                atomic=signals.held,
             )
             observer.run_started(state.report())
+            if resume_state is not None:
+                sequencer.reestablish_all()
             work(Bench(sequencer, station, plan, staging))
             sequencer.judge()
         except BaseException as exc:
             failure = exc
         finally:
+            signals.defer()
+            stopped = _stop_table(table)
+        # The units' links close first, so that a measurement still running on another
+        # thread ends now and cannot write to the journal after its end.
+        for driver in drivers:
             with contextlib.suppress(Exception):
-                table.stop()
+                driver.close()
+        if sequencer is not None:
+            sequencer.close()
         complete = failure is None
         error = None if complete else describe_failure(failure)
+        if state.header:
+            what = "table stopped" if stopped else "table could not be told to stop"
+            record("timeline", entry={"t_wall_s": _since(started_wall), "slot": None, "what": what})
         if sequencer is not None and not complete:
             with contextlib.suppress(Exception):
                 sequencer.judge(skipped_accuracy=f"run ended early: {error}")
         unit_verdicts = [u.verdict for u in state.units.values()]
         verdict = run_verdict(unit_verdicts) if complete else "error"
-        journal.append(
+        record(
             "end",
             verdict=verdict,
             finished=utc_now(),
-            wall_s=round(time.monotonic() - started_wall, 3),
+            wall_s=_since(started_wall),
             error=error,
             complete=complete,
         )
-        state.apply(
-            {
-                "kind": "end",
-                "verdict": verdict,
-                "finished": utc_now(),
-                "wall_s": round(time.monotonic() - started_wall, 3),
-                "error": error,
-                "complete": complete,
-            }
-        )
         journal.close()
-        for driver in drivers:
-            with contextlib.suppress(Exception):
-                driver.close()
         table.close()
-        if sequencer is not None:
-            sequencer.close()
         if not state.header:
             # Nothing was started (the table or a port could not be opened): no report.
             shutil.rmtree(staging, ignore_errors=True)
@@ -375,21 +416,59 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
         return report, run_dir
 
 
+def _stop_table(table: RateTable) -> bool:
+    """STOP, whatever happened before; False if the table could not be told."""
+    try:
+        return table.stop()
+    except Exception:  # stop() itself never raises; a broken client must not either
+        return False
+
+
+def _since(started_wall: float) -> float:
+    return round(time.monotonic() - started_wall, 3)
+
+
 def resolved_station(options: RunOptions) -> Station:
-    """The station file with the command-line overrides applied."""
-    station = load_station(options.station_path)
+    """The station file (a resumed run's copy) with the command-line overrides applied."""
+    station = (
+        _station_of_run(options.resume)
+        if options.resume is not None
+        else load_station(options.station_path)
+    )
     return with_overrides(station, **options.overrides) if options.overrides else station
 
 
+def _station_of_run(run_dir: Path) -> Station:
+    """The station copied into a run folder, with the table map copied beside it: the copy's
+    own map path may be relative to where the station file was."""
+    station = load_toml(run_dir / "station.toml", Station)
+    table = station.table.model_copy(update={"map": run_dir / TABLE_MAP_COPY})
+    return station.model_copy(update={"table": table})
+
+
 def _resume_options(options: RunOptions, state: RunState) -> RunOptions:
-    """A resumed run uses the plan and station copied into its folder, and its emulator."""
+    """A resumed run uses the plan and station copied into its folder, with the values the run
+    stood on (the command line's overrides of the time are not in the copy; today's command
+    line still wins), its emulator and its results database."""
     run_dir = options.resume
     assert run_dir is not None
     emulator = state.header.get("emulator")
+    station = state.header["station"]
+    recorded: dict[str, Any] = {
+        "latitude": station["latitude_deg"],
+        "north_offset": station["table"]["north_offset_deg"],
+        "time_scale": station["time_scale"],
+    }
+    if emulator is None:  # an emulator gets new endpoints: they are filled in at its start
+        recorded["instruments"] = [unit["port"] for unit in station["units"]]
+        recorded["table"] = station["table"]["url"]
     return dataclasses.replace(
         options,
         plan_path=run_dir / "plan.toml",
         station_path=run_dir / "station.toml",
+        overrides={**recorded, **options.overrides},
+        # reports/<serial>/<run-id>: the database beside it is the run's own.
+        out_dir=run_dir.resolve().parents[1],
         emulate=options.emulate or emulator is not None,
         profiles=options.profiles or [Path(p) for p in (emulator or {}).get("profiles", [])],
         units=(emulator or {}).get("units", options.units),
