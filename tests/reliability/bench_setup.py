@@ -1,0 +1,272 @@
+"""What the reliability tests share: small plans and profiles, a station pointing at an
+emulator the test holds (so it can press the emergency stop, or put a bad line in between),
+`northbench run` in-process or as a child process, and readers for what a run left on disk.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from bench.cli import main
+from bench.emulator.runner import EmulatorHandle, start_emulator
+from bench.report.schema import validate_report
+from protocol.capture import read_capture
+from protocol.frame import Frame, FrameDecoder
+
+ROOT = Path(__file__).resolve().parents[2]
+FIXTURES = ROOT / "fixtures"
+GOOD_PROFILE = FIXTURES / "units" / "good.toml"
+DEFAULT_TABLE_MAP = FIXTURES / "tables" / "default.toml"
+STATION_LATITUDE_DEG = 31.2
+# The profiles' panel dial reads another latitude: a result computed with it shows that the
+# bench failed to send the station's latitude (again, after a reboot).
+DIAL_LATITUDE_DEG = 40.0
+# Fast, but slow enough that the host's scheduling stays far below the unit's timings.
+FAST = 1000.0
+HEADINGS = ({"azimuth_deg": 0}, {"azimuth_deg": 120}, {"azimuth_deg": 240})
+
+
+def toml_value(value: Any) -> str:
+    """JSON's escapes are a subset of TOML's: a JSON string or number is a TOML one."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_value(item) for item in value) + "]"
+    return json.dumps(value)
+
+
+def write_toml(path: Path, document: Mapping[str, Any]) -> Path:
+    """Top-level scalars first, then one [section] per table (one level deep is enough)."""
+    lines = [f"{k} = {toml_value(v)}" for k, v in document.items() if not isinstance(v, dict)]
+    for name, section in document.items():
+        if isinstance(section, dict):
+            lines += ["", f"[{name}]", *(f"{k} = {toml_value(v)}" for k, v in section.items())]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def write_plan(
+    path: Path,
+    orientations: Sequence[Mapping[str, float]] = HEADINGS,
+    *,
+    sample_s: float = 20,
+    steps: Sequence[str] = ("power_on", "orientations"),
+) -> Path:
+    return write_toml(
+        path,
+        {
+            "schema": "northbench.plan/1",
+            "name": path.stem,
+            "description": "reliability test plan",
+            "sample_s": sample_s,
+            "repeats": 1,
+            "settle_s": 1,
+            "steps": list(steps),
+            "orientations": list(orientations),
+        },
+    )
+
+
+def write_profile(path: Path, **sections: Mapping[str, Any] | str | float) -> Path:
+    """The good unit, its dial at DIAL_LATITUDE_DEG, with sections or keys replaced."""
+    profile: dict[str, Any] = tomllib.loads(GOOD_PROFILE.read_text(encoding="utf-8"))
+    profile["dial_latitude_deg"] = DIAL_LATITUDE_DEG
+    for key, value in sections.items():
+        if isinstance(value, Mapping):
+            profile[key] = {**profile.get(key, {}), **value}
+        else:
+            profile[key] = value
+    return write_toml(path, profile)
+
+
+def write_station(
+    path: Path,
+    table_url: str,
+    ports: Sequence[str],
+    *,
+    time_scale: float = FAST,
+    table_map: Path = DEFAULT_TABLE_MAP,
+) -> Path:
+    """A station as for real hardware: the table's URL and each unit's port, given."""
+    units = "".join(
+        f'\n[[units]]\nport = "{port}"\nbaudrate = 115200\nslot = {slot}\n'
+        for slot, port in enumerate(ports)
+    )
+    path.write_text(
+        f'schema = "northbench.station/1"\nname = "reliability"\n'
+        f"latitude_deg = {STATION_LATITUDE_DEG}\ntime_scale = {time_scale}\n\n"
+        f'[table]\nurl = "{table_url}"\ndevice_id = 1\nmap = "{table_map}"\n'
+        f"north_offset_deg = 12.5\n{units}",
+        encoding="utf-8",
+    )
+    return path
+
+
+@contextlib.contextmanager
+def emulator(
+    profiles: Sequence[Path], *, time_scale: float = FAST, seed: int = 0, **options: Any
+) -> Iterator[EmulatorHandle]:
+    """The emulator in this process, standing where the station file says it stands."""
+    handle = start_emulator(
+        profiles=list(profiles),
+        time_scale=time_scale,
+        seed=seed,
+        north_offset_deg=12.5,
+        latitude_deg=STATION_LATITUDE_DEG,
+        **options,
+    )
+    try:
+        yield handle
+    finally:
+        handle.stop()
+
+
+def bench_args(plan: Path, out: Path, *extra: str) -> list[str]:
+    return ["run", str(plan), "--out", str(out), "--no-progress", "--rerun", "off", *extra]
+
+
+def run_in_process(args: Sequence[str]) -> tuple[int, str]:
+    """`northbench ARGS` in this process: its exit code and what it wrote to stderr."""
+    stderr = io.StringIO()
+    with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+        code = main(list(args))
+    return code, stderr.getvalue()
+
+
+def child_env(tmp_path: Path) -> dict[str, str]:
+    return {
+        **os.environ,
+        "XDG_CONFIG_HOME": str(tmp_path / "xdg-config"),
+        "XDG_DATA_HOME": str(tmp_path / "xdg-data"),
+    }
+
+
+def start_child(args: Sequence[str], tmp_path: Path) -> subprocess.Popen[str]:
+    """`northbench ARGS` as a child process, as an operator starts it."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "bench.cli", *args],
+        cwd=ROOT,
+        env=child_env(tmp_path),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def run_child(args: Sequence[str], tmp_path: Path, timeout_s: float = 60) -> tuple[int, str]:
+    child = start_child(args, tmp_path)
+    _, stderr = child.communicate(timeout=timeout_s)
+    return child.returncode, stderr
+
+
+def signal_child(child: subprocess.Popen[str], signum: int, timeout_s: float = 30) -> str:
+    """Send `signum`, wait for the end; the child's stderr."""
+    child.send_signal(signum)
+    _, stderr = child.communicate(timeout=timeout_s)
+    return stderr
+
+
+def one_line(stderr: str) -> str:
+    """A bench that fails says so in exactly one line, never with a traceback."""
+    assert "Traceback" not in stderr, stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    return lines[0]
+
+
+# --- what a run left on disk --------------------------------------------------------------
+
+
+def journal_entries(run_dir: Path) -> list[dict[str, Any]]:
+    path = run_dir / "journal.jsonl"
+    if not path.exists():
+        return []
+    text = path.read_text(encoding="utf-8")
+    complete = text if text.endswith("\n") else text[: text.rfind("\n") + 1]
+    return [json.loads(line) for line in complete.splitlines()]
+
+
+def journaled_measurements(run_dir: Path) -> list[dict[str, Any]]:
+    return [e["record"] for e in journal_entries(run_dir) if e["kind"] == "measurement"]
+
+
+def staging_dir(out: Path, timeout_s: float = 30) -> Path:
+    """The folder of the run under way (reports/.staging/<run-id>), once it exists."""
+    return wait_for(
+        lambda: next((out / ".staging").glob("*/journal.jsonl"), None), timeout_s
+    ).parent
+
+
+def wait_for(probe: Callable[[], Any], timeout_s: float = 30, poll_s: float = 0.002) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = probe()
+        if value:
+            return value
+        time.sleep(poll_s)
+    raise TimeoutError(f"nothing came within {timeout_s} s")
+
+
+def wait_for_measurements(run_dir: Path, count: int, timeout_s: float = 60) -> None:
+    wait_for(lambda: len(journaled_measurements(run_dir)) >= count, timeout_s)
+
+
+def the_report(out: Path) -> tuple[dict[str, Any], Path]:
+    """The one report.json under `out`, checked against the schema, and its folder."""
+    paths = list(out.glob("*/*/report.json"))
+    assert len(paths) == 1, paths
+    report = json.loads(paths[0].read_text(encoding="utf-8"))
+    validate_report(report)
+    return report, paths[0].parent
+
+
+def orientation_indices(report: Mapping[str, Any], slot: int = 0) -> list[int]:
+    unit = report["units"][slot]
+    return [m["orientation_index"] for m in unit["measurements"] if m["step"] == "orientation"]
+
+
+def decoded_capture(path: Path) -> list[tuple[float, str, Frame]]:
+    """Every frame in a capture, each with its arrival time and direction, in time order."""
+    capture = read_capture(path)
+    decoders = {"tx": FrameDecoder(), "rx": FrameDecoder()}
+    frames: list[tuple[float, str, Frame]] = []
+    for record in capture.records:
+        assert record.t is not None
+        for frame in decoders[record.direction].feed(record.data, record.t):
+            frames.append((record.t, record.direction, frame))
+    return frames
+
+
+class Background:
+    """`work` on a thread beside the bench; `join()` re-raises what went wrong there."""
+
+    def __init__(self, work: Callable[[], None]):
+        self.error: BaseException | None = None
+        self._work = work
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._work()
+        except BaseException as exc:  # handed to the test's thread by join()
+            self.error = exc
+
+    def join(self, timeout_s: float = 30) -> None:
+        self._thread.join(timeout_s)
+        assert not self._thread.is_alive(), "the background helper did not finish"
+        if self.error is not None:
+            raise self.error

@@ -1,0 +1,154 @@
+"""A long cable and a loose connector: bit errors on what the unit sends, bytes lost on what
+it receives, delays. The truth is the same run on a clean line: the emulator draws each
+result's noise from its seed and result id alone, so a bench that loses nothing and repeats
+nothing measures exactly the same numbers; the man-in-the-middle counts what it broke.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from bench.emulator.mitm import LaneCounters, LineFaults, SerialMitm
+from tests.reliability.bench_setup import (
+    STATION_LATITUDE_DEG,
+    bench_args,
+    emulator,
+    run_in_process,
+    the_report,
+    write_plan,
+    write_profile,
+    write_station,
+)
+
+pytestmark = pytest.mark.e2e
+
+SEED = 3
+FOUR_HEADINGS = [{"azimuth_deg": a} for a in (0, 90, 180, 270)]
+
+
+def results(report: dict[str, Any]) -> list[tuple[Any, ...]]:
+    """What the unit measured, result by result: equal runs measured the same things."""
+    return [
+        (m["orientation_index"], m["result_id"], m["measured"]["azimuth_deg"])
+        for m in report["units"][0]["measurements"]
+    ]
+
+
+def same_until_a_repeat(report: dict[str, Any], clean: dict[str, Any]) -> int:
+    """Every result before the first repeated measurement equals the clean run's (a repeat
+    draws new result ids, hence new noise); the count of equal results."""
+    measurements = report["units"][0]["measurements"]
+    equal = 0
+    for mine, theirs in zip(results(report), results(clean), strict=True):
+        if measurements[equal]["attempts"] > 1:
+            break
+        assert mine == theirs
+        equal += 1
+    return equal
+
+
+def decoder_failures(report: dict[str, Any]) -> int:
+    decoder = report["units"][0]["link"]["decoder"]
+    return decoder["header_crc_errors"] + decoder["payload_crc_errors"] + decoder["invalid_headers"]
+
+
+def run_bench(
+    tmp_path: Path,
+    plan: Path,
+    profile: Path,
+    to_bench: LineFaults | None = None,
+    to_unit: LineFaults | None = None,
+) -> tuple[dict[str, Any], dict[str, LaneCounters]]:
+    """The bench on an emulated unit that boots when the bench powers it (so result ids do
+    not depend on how long the start took), through the man-in-the-middle if faults are
+    given. The report and the MITM's counters."""
+    with contextlib.ExitStack() as stack:
+        handle = stack.enter_context(emulator([profile], seed=SEED, power_on=False))
+        port = handle.units[0].port
+        mitm = None
+        if to_bench is not None or to_unit is not None:
+            mitm = stack.enter_context(
+                SerialMitm(
+                    port,
+                    tmp_path / "nf0",
+                    to_bench=to_bench or LineFaults(),
+                    to_unit=to_unit or LineFaults(),
+                )
+            )
+            port = str(mitm.path)
+        station = write_station(tmp_path / "station.toml", handle.table_url, [port])
+        _, stderr = run_in_process(bench_args(plan, tmp_path / "out", "--station", str(station)))
+        counters = {} if mitm is None else {d: mitm.counters(d) for d in ("to_bench", "to_unit")}
+    report, _ = the_report(tmp_path / "out")
+    assert report["complete"], stderr
+    return report, counters
+
+
+@pytest.fixture(scope="module")
+def plan(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("plan")
+    steps = ["power_on", "self_test", "orientations"]
+    return write_plan(folder / "noisy.toml", FOUR_HEADINGS, steps=steps)
+
+
+@pytest.fixture(scope="module")
+def clean(plan: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The reference: the same unit, seed and plan on a perfect line."""
+    folder = tmp_path_factory.mktemp("clean")
+    report, _ = run_bench(folder, plan, write_profile(folder / "clean.toml"))
+    return report
+
+
+def test_a_noisy_line_at_the_specified_rates_changes_no_result(plan, clean, tmp_path):
+    """Bit error rate 1e-4 on the unit's output, 1e-3 byte loss on its input (the profile's
+    own line faults): the clean run's results, checks and verdict."""
+    profile = write_profile(
+        tmp_path / "noisy.toml", faults={"tx_bit_error_rate": 1e-4, "rx_drop_rate": 1e-3}
+    )
+    report, _ = run_bench(tmp_path, plan, profile)
+    assert same_until_a_repeat(report, clean) >= 1
+    unit, reference = report["units"][0], clean["units"][0]
+    if all(m["attempts"] == 1 for m in unit["measurements"]):
+        assert report["verdict"] == clean["verdict"]
+        assert [c["outcome"] for c in unit["checks"]] == [c["outcome"] for c in reference["checks"]]
+    assert all(m["measured"]["latitude_deg"] == STATION_LATITUDE_DEG for m in unit["measurements"])
+
+
+def test_the_counters_show_every_error_the_line_made(plan, clean, tmp_path):
+    """Rates at which hits are all but certain in this much traffic (kilobytes each way)."""
+    report, mitm = run_bench(
+        tmp_path,
+        plan,
+        write_profile(tmp_path / "unit.toml"),
+        LineFaults(bit_error_rate=2e-4),
+        LineFaults(drop_rate=5e-3),
+    )
+    same_until_a_repeat(report, clean)
+    corrupted, dropped = mitm["to_bench"].bytes_corrupted, mitm["to_unit"].bytes_dropped
+    assert corrupted + dropped > 0
+    link = report["units"][0]["link"]
+    # Every byte on this line belongs to a frame: a corrupted one fails that frame's checks.
+    assert (decoder_failures(report) > 0) == (corrupted > 0)
+    # A command that lost a byte is never answered: the bench had to send it again.
+    if dropped:
+        assert link["retransmissions"] > 0
+
+
+def test_a_long_slow_cable_is_waited_for(clean, tmp_path):
+    """0.25..0.35 s each way (at this time scale, minutes of instrument time): round trips
+    longer than one attempt's wait, so the unit's replays (A.2) and the late originals both
+    arrive; one is taken, the other matches nothing (as does RESET's late reply, which the
+    bench stops waiting for: the HELLO is its answer)."""
+    steps = ["power_on", "orientations"]
+    plan = write_plan(tmp_path / "one.toml", [{"azimuth_deg": 0}], steps=steps)
+    late = LineFaults(delay_s=0.25, jitter_s=0.1)
+    report, _ = run_bench(tmp_path, plan, write_profile(tmp_path / "unit.toml"), late, late)
+    assert results(report) == results(clean)[:1]
+    link = report["units"][0]["link"]
+    assert decoder_failures(report) == 0
+    assert link["retransmissions"] > 0
+    assert 0 < link["unmatched_replies"] <= link["retransmissions"] + 1

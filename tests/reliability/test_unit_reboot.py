@@ -1,0 +1,71 @@
+"""A unit that reboots by itself mid-run (a brown-out): new BOOT_ID, latitude and results gone.
+
+The truth: the unit's own HELLOs in the capture say which boots there were; its panel dial
+reads another latitude than the station's, so a result computed after a reboot without the
+latitude sent again shows the dial's value; and the plan says how many measurements to make.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from protocol.messages import Hello, decode_message
+from tests.reliability.bench_setup import (
+    STATION_LATITUDE_DEG,
+    bench_args,
+    decoded_capture,
+    emulator,
+    orientation_indices,
+    run_in_process,
+    the_report,
+    write_plan,
+    write_profile,
+    write_station,
+)
+
+pytestmark = pytest.mark.e2e
+
+SIX_HEADINGS = [{"azimuth_deg": a} for a in (0, 60, 120, 180, 240, 300)]
+# Commands answered between reboots: more than a recovery and a measurement take (about 20),
+# fewer than the whole run sends (about 32), so the unit reboots in the middle of the run.
+REBOOT_AFTER_COMMANDS = 30
+
+
+def test_a_reboot_mid_run_is_noticed_recovered_from_and_reported(tmp_path):
+    plan = write_plan(tmp_path / "six.toml", SIX_HEADINGS)
+    profile = write_profile(
+        tmp_path / "brown-out.toml", faults={"reboot_after_commands": REBOOT_AFTER_COMMANDS}
+    )
+    with emulator([profile], power_on=False) as handle:
+        station = write_station(tmp_path / "station.toml", handle.table_url, [handle.unit_ports[0]])
+        code, stderr = run_in_process(bench_args(plan, tmp_path / "out", "--station", str(station)))
+        boots = handle.units[0].boots
+        last_boot_id = handle.units[0].boot_id
+    report, run_dir = the_report(tmp_path / "out")
+    assert report["complete"], stderr
+    assert code in (0, 1)
+    unit = report["units"][0]
+
+    # Every orientation measured exactly once; the interrupted one was repeated.
+    assert sorted(orientation_indices(report)) == list(range(len(SIX_HEADINGS)))
+    assert any(m["attempts"] > 1 for m in unit["measurements"])
+    # The latitude was sent again after the reboot: no result used the dial's.
+    assert {m["measured"]["latitude_deg"] for m in unit["measurements"]} == {STATION_LATITUDE_DEG}
+
+    # Each boot the unit announced after the bench's RESET is in the report, in order.
+    hellos = [
+        decode_message(frame).boot_id
+        for _, direction, frame in decoded_capture(run_dir / "capture-slot0.nbcap")
+        if direction == "rx" and frame.msg_id == Hello.MSG_ID
+    ]
+    after_reset = list(dict.fromkeys(hellos))
+    if unit["boot_ids"][0] != after_reset[0]:
+        after_reset = after_reset[1:]  # the power-up's HELLO came before the bench's RESET
+    assert unit["boot_ids"] == after_reset
+    # The power-up, the bench's RESET, then each reboot: all but the power-up are reported.
+    assert len(unit["boot_ids"]) == boots - 1 >= 2
+    assert unit["boot_ids"][-1] == last_boot_id
+    reboots = [e for e in unit["events"] if e["kind"] == "reboot"]
+    for reboot, boot_id in zip(reboots, unit["boot_ids"][1:], strict=True):
+        assert f"{boot_id:#010x}" in reboot["detail"]
+    assert all(e["recovery_s"] >= 0 for e in unit["events"] if e["kind"] == "recovered")
