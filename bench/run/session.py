@@ -35,6 +35,7 @@ from bench.run.checks import run_verdict
 from bench.run.journal import Journal, read_journal
 from bench.run.observer import ObserverGroup, RunObserver
 from bench.run.outputs import build_observers, write_outputs
+from bench.run.preflight import check_plan_fits_table
 from bench.run.sequencer import Sequencer, UnitSession, utc_now
 from bench.run.state import RunState
 from bench.safe_names import safe_component
@@ -225,7 +226,7 @@ def _report_header(
                 "device_id": station.table.device_id,
                 "map": str(station.table.map),
                 "north_offset_deg": station.table.north_offset_deg,
-                "axes": [a for a in ("azimuth", "pitch", "roll") if table_map.has_axis(a)],
+                "axes": list(table_map.axes.names),
             },
             "units": [unit.model_dump() for unit in station.units],
         },
@@ -280,6 +281,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     station = resolved_station(options)
     if resume_state is not None and resume_state.header["plan"]["sha256"] != plan.sha256:
         raise BadInput(f"{options.plan_path}: plan changed since the run started (sha256)")
+    check_plan_fits_table(plan, options.plan_path, load_table_map(station.table.map))
 
     with stop_signals_raise() as signals, emulator_for(options, station) as station:
         run_id = resume_state.header["run_id"] if resume_state else new_run_id()
@@ -364,6 +366,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
             )
             observer.run_started(state.report())
             if resume_state is not None:
+                _replay_measurements(state, observer)
                 sequencer.reestablish_all()
             work(Bench(sequencer, station, plan, staging))
             sequencer.judge()
@@ -497,3 +500,11 @@ def describe_failure(failure: BaseException) -> str:
     if isinstance(failure, BenchError):
         return str(failure)
     return f"{type(failure).__name__}: {failure}"
+
+
+def _replay_measurements(state: RunState, observer: RunObserver) -> None:
+    """A resumed run's outputs start from what was measured before: the recording, the
+    database (rows are idempotent) and the progress bar see every stored measurement."""
+    for unit in state.units.values():
+        for record in unit.measurements:
+            observer.measurement(0.0, unit.slot, record)

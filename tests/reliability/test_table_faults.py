@@ -53,16 +53,18 @@ def run_until_fault(
     plan: Path | None = None,
     layout: Path = DEFAULT_TABLE_MAP,
 ) -> tuple[int, str, EmulatorHandle]:
-    """Run through a Modbus proxy; `inject` runs beside the bench after the first measurement
-    is journaled. Returns exit code, stderr and the (stopped) emulator for its table."""
+    """Run through a Modbus proxy against an emulated table laid out as `layout`; `inject`
+    runs beside the bench after the first measurement is journaled. Returns exit code, stderr
+    and the (stopped) emulator for its table."""
     plan = plan or write_plan(tmp_path / "plan.toml", HEADINGS)
     out = tmp_path / "out"
     with emulator([write_profile(tmp_path / "unit.toml")], table_map=layout) as handle:
         host, port = handle.table_url.removeprefix("tcp://").split(":")
         proxy = ModbusFaultProxy(host, int(port))
         try:
+            # The bench reads the shipped map; `layout` is the table as it really is.
             station = write_station(
-                tmp_path / "station.toml", proxy.url, handle.unit_ports, table_map=layout
+                tmp_path / "station.toml", proxy.url, handle.unit_ports, table_map=DEFAULT_TABLE_MAP
             )
 
             def after_first_measurement() -> None:
@@ -111,7 +113,8 @@ def test_an_emergency_stop_during_a_move_ends_the_run_and_keeps_the_results(tmp_
 
 
 def test_a_target_out_of_the_tables_travel_faults_the_table_and_ends_the_run(tmp_path):
-    # This table tilts 3 degrees at most; the plan's third orientation wants 5.
+    # This table tilts 3 degrees at most, though its map file says 30 (so the bench's check
+    # of the plan against the map passes); the plan's third orientation wants 5.
     pitch = "[axes.pitch]\nmin_deg = {0}\nmax_deg = {1}"
     layout = table_map(tmp_path, pitch.format(-30.0, 30.0), pitch.format(-3.0, 3.0))
     orientations = [*HEADINGS[:2], {"azimuth_deg": 240, "pitch_deg": 5}]
