@@ -348,6 +348,8 @@ class Sequencer:
             session, step, orientation, repeat, started, table, outcome, attempts
         )
         self.record("measurement", slot=slot, record=record)
+        if outcome.calibration != self.unit(slot).calibration:
+            self.record("unit", slot=slot, fields={"calibration": outcome.calibration})
         self.observer.measurement(self.elapsed(), slot, record)
         for position, samples in enumerate(outcome.samples):
             if samples:
