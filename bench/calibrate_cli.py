@@ -25,7 +25,14 @@ from bench.errors import BadInput, RunAborted
 from bench.run import evaluate
 from bench.run.checks import error_statistics
 from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
-from bench.run.session import Bench, RunOptions, resolved_station, run_session, started_emulator
+from bench.run.session import (
+    Bench,
+    RunOptions,
+    resolved_station,
+    run_session,
+    started_emulator,
+    stop_signals_raise,
+)
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
 # Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
@@ -127,12 +134,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.verify and not args.write:
         raise BadInput("--verify: needs --write (nothing new to verify)")
     options: RunOptions = options_from(args, args.plan)
-    with contextlib.ExitStack() as stack:
-        if options.emulate and args.verify:
-            # One emulator for both runs: the unit keeps the calibration written to it.
-            station = resolved_station(options)
-            options.emulator = stack.enter_context(started_emulator(options, station))
-        return calibrate_and_verify(args, options)
+    # As for `run`: a signal interrupts the run in progress, a late one only notes itself.
+    with stop_signals_raise() as signals, contextlib.ExitStack() as stack:
+        try:
+            if options.emulate and args.verify:
+                # One emulator for both runs: the unit keeps the calibration written to it.
+                station = resolved_station(options)
+                options.emulator = stack.enter_context(started_emulator(options, station))
+            return calibrate_and_verify(args, options)
+        finally:
+            signals.defer()
 
 
 def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:

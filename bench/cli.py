@@ -11,7 +11,7 @@ import importlib
 import sys
 from collections.abc import Callable
 
-from bench.errors import BenchError
+from bench.errors import BenchError, RunAborted
 
 # subcommand -> (module, one-line help); each module exposes main(argv) -> int.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "emulate": ("bench.emulator.cli", "start the emulated north finder(s) and rate table"),
     "decode": ("protocol.decode", "decode a serial capture or raw dump to JSON lines"),
     "results": ("bench.db.cli", "list or export results from the results database"),
+    "mitm": ("bench.emulator.mitm", "a faulty serial line between the bench and a unit"),
 }
 
 
@@ -44,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     except BenchError as exc:
         print(f"northbench {parsed.command}: {exc}", file=sys.stderr)
         return exc.exit_code
+    except KeyboardInterrupt:  # Ctrl-C outside a run's own handling (start-up, shut-down)
+        print(f"northbench {parsed.command}: interrupted", file=sys.stderr)
+        return RunAborted.exit_code
 
 
 if __name__ == "__main__":

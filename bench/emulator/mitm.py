@@ -13,7 +13,7 @@ while unplugged is lost.
 The unit's side is any device path pyserial opens: an emulated unit's pty, or a real unit on
 its USB adapter. For a firmware developer, against a real unit:
 
-    python -m bench.emulator.mitm /dev/ttyUSB0 /tmp/nf0 --to-bench-ber 1e-4 --to-unit-drop 1e-3
+    northbench mitm /dev/ttyUSB0 ./nf0 --to-bench-ber 1e-4 --to-unit-drop 1e-3
     northbench run plan.toml --station lab.toml --instrument /tmp/nf0
     kill -USR1 <pid>    # unplug the bench's side
     kill -USR2 <pid>    # plug it back in (a new pty behind the same /tmp/nf0)
@@ -352,9 +352,9 @@ def _faults_from(args: argparse.Namespace, direction: str) -> LineFaults:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m bench.emulator.mitm DEVICE LINK [faults]`: copy until SIGINT or SIGTERM;
+    """`northbench mitm DEVICE LINK [faults]`: copy until SIGINT or SIGTERM;
     SIGUSR1 unplugs the bench's side, SIGUSR2 plugs it back in."""
-    parser = argparse.ArgumentParser(prog="python -m bench.emulator.mitm", description=__doc__)
+    parser = argparse.ArgumentParser(prog="northbench mitm", description=__doc__)
     parser.add_argument("device", help="the unit's serial port (a device path)")
     parser.add_argument("link", type=Path, help="symlink to create for the bench's side")
     parser.add_argument("--baudrate", type=int, default=115200)
