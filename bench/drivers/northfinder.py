@@ -14,7 +14,6 @@ GET_RESULT), so a noisy line costs time, never the run.
 
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import os
 import struct
@@ -159,9 +158,6 @@ class NorthFinder:
         link.subscribe(self._on_event)
         link.on_boot_id(self._on_boot_id)
 
-    def wall(self, instrument_s: float) -> float:
-        return instrument_s / self.time_scale + WALL_MARGIN_S
-
     def _on_event(self, event: m.Packed, frame: Any) -> None:
         if isinstance(event, m.StateChange):
             self.on_state(_state_name(event.state), event.progress_pct)
@@ -265,11 +261,17 @@ class NorthFinder:
             fresh.close()
 
     def _event(
-        self, predicate: Callable[[m.Packed, Any], bool], instrument_s: float, since: int
+        self,
+        predicate: Callable[[m.Packed, Any], bool],
+        instrument_s: float,
+        since: int,
+        *,
+        wall_margin_s: float = WALL_MARGIN_S,
     ) -> EventRecord | None:
         """The first matching event at or after `since`, or None if none came in time."""
+        wait_s = instrument_s / self.time_scale + wall_margin_s
         try:
-            return self.link.wait_for_event(predicate, self.wall(instrument_s), since=since)
+            return self.link.wait_for_event(predicate, wait_s, since=since)
         except LinkTimeout:
             return None
         except LinkClosed as exc:
@@ -298,13 +300,13 @@ class NorthFinder:
         self.capabilities = info.capabilities
         return info
 
-    def power_on(self, latitude_deg: float, *, reset: bool = True) -> PowerOnOutcome:
-        """RESET (or a power-up already under way), then A.5 to the first north.
+    def power_on(self, latitude_deg: float) -> PowerOnOutcome:
+        """RESET, then A.5 to the first north.
 
         The latitude goes in during spin-up, as an operator would dial it; the time to first
         north runs from HELLO to the automatic RESULT, in instrument time.
         """
-        hello, hello_at, cursor = self._reset() if reset else self._hello_of_power_up()
+        hello, hello_at, cursor = self._reset()
         self.boot_id = hello.boot_id
         self.set_latitude(latitude_deg)
         info = self.identify()
@@ -316,7 +318,8 @@ class NorthFinder:
         first_north = None
         if self_test["passed"] and m.Capabilities.AUTO_MEASURE in self.capabilities:
             auto_result, result_at = self._first_north(cursor)
-            if result_at is not None:
+            valid = auto_result is not None and "VALID" in auto_result["flags"]
+            if result_at is not None and valid:  # a MOTION or TILT result found no north
                 first_north = round((result_at - hello_at) * self.time_scale, 3)
         else:
             self._until_ready(None, abort=False)  # the report comes before READY (A.5)
@@ -342,13 +345,6 @@ class NorthFinder:
                 )
                 return hello, hello_at, cursor
         raise UnitLost(f"{self.link.url}: no new boot after {RESET_ATTEMPTS} RESET commands")
-
-    def _hello_of_power_up(self) -> tuple[m.Hello, float, int]:
-        cursor = self.link.event_cursor()
-        record = self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, cursor)
-        if record is None:
-            raise UnitLost(f"{self.link.url}: no HELLO within {HELLO_AFTER_RESET_S:g} s")
-        return record.message, record.received_at, record.index + 1
 
     def _first_north(self, cursor: int) -> tuple[dict[str, Any] | None, float | None]:
         """The automatic RESULT and when it came; if the line lost it, GET_RESULT and the
@@ -376,7 +372,8 @@ class NorthFinder:
     def _self_test_from_status(self) -> dict[str, Any]:
         """A SELF_TEST_REPORT lost on the line: STATUS still says passed or not, not which."""
         status = self._status()
-        if status.state != m.State.READY:
+        # After READY the flags hold the outcome, also once the automatic measurement began.
+        if status.state not in (m.State.READY, *MEASURING):
             raise UnitLost(
                 f"{self.link.url}: no SELF_TEST_REPORT, unit in state {_state_name(status.state)}"
             )
@@ -524,7 +521,7 @@ class NorthFinder:
         every STATUS_POLL_S, until READY. `abort`: end a measurement found running;
         `latitude_deg`: sent once in each boot."""
         latitude_sent_in: int | None = None
-        deadline = time.monotonic() + self.wall(FIRST_NORTH_S)
+        deadline = time.monotonic() + FIRST_NORTH_S / self.time_scale + WALL_MARGIN_S
         while time.monotonic() < deadline:
             cursor = self.link.event_cursor()
             status = self._status()
@@ -543,10 +540,7 @@ class NorthFinder:
 
     def _wait_quietly(self, cursor: int, instrument_s: float) -> None:
         """Sleep until the next event or `instrument_s`, whichever comes first."""
-        with contextlib.suppress(LinkTimeout):
-            self.link.wait_for_event(
-                lambda e, f: True, instrument_s / self.time_scale, since=cursor
-            )
+        self._event(lambda e, f: True, instrument_s, cursor, wall_margin_s=0.0)
 
     def link_counters(self) -> dict[str, Any]:
         """The link's counters, those of every link the port had in this run added in."""

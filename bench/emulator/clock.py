@@ -25,10 +25,6 @@ class InstrumentClock:
         """Instrument seconds since the clock was made."""
         return (self._wall() - self._wall_at_start) * self.time_scale
 
-    def wall_delay(self, instrument_s: float) -> float:
-        """How many wall seconds an instrument interval lasts."""
-        return instrument_s / self.time_scale
-
     def wall_at(self, instrument_t: float) -> float:
         """The wall (monotonic) time at which the clock reads `instrument_t`."""
         return self._wall_at_start + instrument_t / self.time_scale
