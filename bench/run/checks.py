@@ -93,8 +93,8 @@ def check_limit(
     detail: str = "",
 ) -> Check:
     """`value` (or its magnitude) must not exceed `limit`; `upper_bound` may make it marginal."""
-    if value is None or math.isnan(value):
-        return Check(name, None, limit, "abs<=" if absolute else "<=", unit, "error", detail)
+    if value is None or math.isnan(value):  # the unit gave nothing to judge
+        return Check(name, None, limit, "abs<=" if absolute else "<=", unit, "fail", detail)
     magnitude = abs(value) if absolute else value
     if magnitude > limit:
         outcome: Outcome = "fail"
@@ -117,7 +117,13 @@ def skipped(name: str, reason: str) -> Check:
 
 
 def failed_to_run(name: str, reason: str) -> Check:
+    """The bench could not judge this (the run ended early): an error, not the unit's fault."""
     return Check(name, None, None, "", "", "error", reason)
+
+
+def not_delivered(name: str, reason: str) -> Check:
+    """The run went to its end but the unit gave nothing to judge: the unit fails."""
+    return Check(name, None, None, "", "", "fail", reason)
 
 
 def verdict(checks: Sequence[Check]) -> str:

@@ -8,8 +8,10 @@ every orientation: the table moves only when every unit has stored its result.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import datetime as dt
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -27,7 +29,7 @@ from bench.drivers.northfinder import (
     PortReopened,
     UnitRebooted,
 )
-from bench.drivers.ratetable import RateTable
+from bench.drivers.ratetable import RateTable, TableError
 from bench.errors import RunAborted
 from bench.run import evaluate
 from bench.run.checks import verdict
@@ -36,6 +38,7 @@ from bench.run.observer import RunObserver
 from bench.run.orientation_order import travel_order
 from bench.run.state import RunState, UnitState
 from bench.run.verdict import unit_checks, unit_statistics
+from protocol.messages import message_fields
 
 T = TypeVar("T")
 
@@ -106,6 +109,7 @@ class Sequencer:
         self.on_progress = on_progress
         # Around each record: the journal line and the state change happen both or neither.
         self.atomic = atomic
+        self._record_lock = threading.Lock()
         self._t0 = time.monotonic()
         self._pool = ThreadPoolExecutor(max_workers=max(1, len(self.sessions)))
 
@@ -116,7 +120,8 @@ class Sequencer:
 
     def record(self, kind: str, **fields: Any) -> None:
         """Durable first, then in memory: the journal is the truth a resume rebuilds from."""
-        with self.atomic():
+        # The lock keeps the unit threads' lines whole and in the order the state saw them.
+        with self._record_lock, self.atomic():
             self.journal.append(kind, **fields)
             self.state.apply({"kind": kind, **fields})
 
@@ -147,8 +152,11 @@ class Sequencer:
     def each_unit(
         self, work: Callable[[UnitSession], T], sessions: Sequence[UnitSession] | None = None
     ) -> list[T]:
-        """Run `work` for every unit at once; the first failure is raised after all ended."""
-        futures = [self._pool.submit(work, session) for session in (sessions or self.sessions)]
+        """Run `work` for every unit at once; the first failure is raised after all ended,
+        so one unit's failure never cuts short another's measurement (nothing lost)."""
+        chosen = self.sessions if sessions is None else sessions
+        futures = [self._pool.submit(work, session) for session in chosen]
+        concurrent.futures.wait(futures)
         return [future.result() for future in futures]
 
     def active(self) -> list[UnitSession]:
@@ -188,6 +196,7 @@ class Sequencer:
                 "firmware": outcome.info.firmware,
                 "time_to_first_north_s": outcome.time_to_first_north_s,
                 "first_north": outcome.auto_result,
+                "capabilities": message_fields(outcome.info)["capabilities"],
                 "self_test": {**self.unit(slot).self_test, "power_on": outcome.self_test},
                 "measuring": outcome.self_test is None or outcome.self_test["passed"],
             },
@@ -261,7 +270,8 @@ class Sequencer:
                 lambda s: self.measure(s, "motion", orientation, 0, motion.sample_s, here), pending
             )
         finally:
-            self.table.stop()
+            if not self.table.stop():
+                raise TableError(f"{self.table.url}: STOP after the motion check not taken")
 
     def step_tilt_alarm(self) -> None:
         alarm = self.plan.tilt_alarm
@@ -479,13 +489,13 @@ class Sequencer:
 
     # ------------------------------------------------------------------ verdict
 
-    def judge(self, skipped_accuracy: str | None = None) -> None:
+    def judge(self, ended_early: str | None = None) -> None:
         """Checks, statistics and verdict of every unit, recorded like any other fact."""
         limits = self.plan.limits
         for session in self.sessions:
             unit = self.unit(session.slot)
             skipped = {item["what"]: item["reason"] for item in self.state.skipped}
-            checks = unit_checks(unit, limits, self.plan.steps, skipped, skipped_accuracy)
+            checks = unit_checks(unit, limits, self.plan.steps, skipped, ended_early)
             fields = {
                 "checks": [check.as_dict() for check in checks],
                 "statistics": unit_statistics(unit, limits.rms_confidence),

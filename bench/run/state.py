@@ -20,6 +20,7 @@ class UnitState:
     port: str
     serial: str = ""
     firmware: str = ""
+    capabilities: list[str] = field(default_factory=list)
     boot_ids: list[int] = field(default_factory=list)
     time_to_first_north_s: float | None = None
     first_north: dict[str, Any] | None = None
@@ -45,6 +46,7 @@ class UnitState:
             "port": self.port,
             "serial": self.serial,
             "firmware": self.firmware,
+            "capabilities": self.capabilities,
             "boot_ids": self.boot_ids,
             "verdict": self.verdict,
             "time_to_first_north_s": self.time_to_first_north_s,

@@ -1,14 +1,39 @@
-"""From a unit's measurements to its checks, statistics and verdict, against the plan's limits."""
+"""From a unit's measurements to its checks, statistics and verdict, against the plan's limits.
+
+What a unit did not deliver in a run that went to its end (no valid answer, no first north)
+is the unit's failure; only a run that ended early leaves checks `error`, because then the
+bench, not the unit, could not finish them.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from bench.run import checks as c
 from bench.run.state import UnitState
 
 STATISTIC_KEYS = ("azimuth_deg", "pitch_deg", "roll_deg")
+
+# Every check that needs the unit to measure, with the plan step that provides its data.
+MEASURING_CHECKS = (
+    ("power_on", "time_to_first_north_s"),
+    ("orientations", "azimuth_rms_deg"),
+    ("orientations", "azimuth_max_abs_deg"),
+    ("orientations", "azimuth_mean_deg"),
+    ("orientations", "pitch_max_abs_deg"),
+    ("orientations", "roll_max_abs_deg"),
+    ("orientations", "firmware_arithmetic_deg"),
+    ("motion", "motion_detected"),
+    ("tilt_alarm", "tilt_alarm"),
+)
+ACCURACY_CHECKS = tuple(name for step, name in MEASURING_CHECKS if step == "orientations")
+FLAG_CHECKS = {
+    "motion_detected": ("motion", "MOTION"),
+    "tilt_alarm": ("tilt_alarm", "TILT_EXCEEDED"),
+}
+
+Missing = Callable[[str, str], c.Check]
 
 
 def accuracy_errors(measurements: Sequence[Mapping[str, Any]], key: str) -> list[float]:
@@ -27,10 +52,10 @@ def unit_statistics(unit: UnitState, confidence: float) -> dict[str, dict[str, f
     }
 
 
-def _self_test_check(self_test: Mapping[str, Any]) -> c.Check:
+def _self_test_check(self_test: Mapping[str, Any], missing: Missing) -> c.Check:
     reports = {name: report for name, report in self_test.items() if report is not None}
     if not reports:
-        return c.failed_to_run("self_test", "no self-test report received")
+        return missing("self_test", "no self-test report received")
     failed = {name: r for name, r in reports.items() if not r["passed"]}
     if not failed:
         return c.check_expected("self_test", True, True, "power-on and commanded reports")
@@ -39,28 +64,81 @@ def _self_test_check(self_test: Mapping[str, Any]) -> c.Check:
     return c.check_expected("self_test", False, True, detail)
 
 
-def _special(unit: UnitState, step: str) -> Mapping[str, Any] | None:
-    found = [m for m in unit.measurements if m["step"] == step]
-    return found[-1] if found else None
+def _time_to_first_north(unit: UnitState, limits: Any, missing: Missing) -> c.Check:
+    name = "time_to_first_north_s"
+    if unit.time_to_first_north_s is not None:
+        return c.check_limit(name, unit.time_to_first_north_s, limits.time_to_first_north_s, "s")
+    if "AUTO_MEASURE" not in unit.capabilities:
+        return c.skipped(name, "the unit does not measure at power-on (capability b0 clear)")
+    flags = (unit.first_north or {}).get("flags")
+    reason = f"automatic result not valid: {', '.join(flags)}" if flags else "no automatic result"
+    return missing(name, reason)
+
+
+def _accuracy(unit: UnitState, limits: Any, missing: Missing) -> list[c.Check]:
+    statistics = unit_statistics(unit, limits.rms_confidence)
+    azimuth, pitch, roll = (statistics[k] for k in STATISTIC_KEYS)
+    if azimuth["n"] == 0:
+        return [missing(name, "no valid orientation measurement") for name in ACCURACY_CHECKS]
+    firmware = [
+        m["error"]["firmware_arithmetic_deg"]
+        for m in unit.measurements
+        if m["error"]["firmware_arithmetic_deg"] is not None
+    ]
+    return [
+        c.check_limit(
+            "azimuth_rms_deg",
+            azimuth["rms"],
+            limits.azimuth_rms_deg,
+            "deg",
+            upper_bound=azimuth["rms_upper_bound"],
+            detail=f"n={azimuth['n']}, {limits.rms_confidence:.0%} upper bound "
+            f"{azimuth['rms_upper_bound']:.4f} deg",
+        ),
+        c.check_limit("azimuth_max_abs_deg", azimuth["max_abs"], limits.azimuth_max_abs_deg, "deg"),
+        c.check_limit(
+            "azimuth_mean_deg", azimuth["mean"], limits.azimuth_mean_deg, "deg", absolute=True
+        ),
+        c.check_limit("pitch_max_abs_deg", pitch["max_abs"], limits.pitch_max_abs_deg, "deg"),
+        c.check_limit("roll_max_abs_deg", roll["max_abs"], limits.roll_max_abs_deg, "deg"),
+        c.check_limit(
+            "firmware_arithmetic_deg",
+            max(firmware) if firmware else None,
+            limits.firmware_arithmetic_deg,
+            "deg",
+            detail="unit's answer against ICD part C recomputed from its RAW",
+        ),
+    ]
 
 
 def _flag_check(
-    name: str,
-    record: Mapping[str, Any] | None,
-    flag: str,
-    steps: set[str],
-    skipped: Mapping[str, str],
+    name: str, unit: UnitState, steps: set[str], skipped: Mapping[str, str], missing: Missing
 ) -> c.Check:
-    step = {"motion_detected": "motion", "tilt_alarm": "tilt_alarm"}[name]
+    step, flag = FLAG_CHECKS[name]
     if step not in steps:
         return c.skipped(name, "not in the plan")
     if step in skipped:
         return c.skipped(name, skipped[step])
-    if record is None:
-        return c.failed_to_run(name, "no result")
-    flags = record["measured"]["flags"]
-    shown = flag in flags and "VALID" not in flags and record["measured"]["azimuth_deg"] is None
+    found = [m for m in unit.measurements if m["step"] == step]
+    if not found:
+        return missing(name, "no result")
+    measured = found[-1]["measured"]
+    flags = measured["flags"]
+    shown = flag in flags and "VALID" not in flags and measured["azimuth_deg"] is None
     return c.check_expected(name, shown, True, f"flags: {', '.join(flags) or 'none'}")
+
+
+def _latitude_range(unit: UnitState, steps: set[str], missing: Missing) -> c.Check:
+    if "latitude_range" not in steps:
+        return c.skipped("latitude_range", "not in the plan")
+    if unit.latitude_range is None:
+        return missing("latitude_range", "not measured")
+    return c.check_expected(
+        "latitude_range",
+        unit.latitude_range,
+        "PARAM_RANGE",
+        "SET_LATITUDE out of range must be refused",
+    )
 
 
 def unit_checks(
@@ -68,110 +146,27 @@ def unit_checks(
     limits: Any,
     steps: Sequence[str],
     skipped: Mapping[str, str],
-    skipped_accuracy: str | None = None,
+    ended_early: str | None = None,
 ) -> list[c.Check]:
-    """Every check of the plan for one unit, in the report's order; `skipped` maps a step
-    the station could not run to the reason."""
+    """Every check of the plan for one unit, in the report's order. `skipped` maps a step the
+    station could not run to the reason; `ended_early` is why the run stopped, if it did."""
     step_set = set(steps)
+
+    def missing(name: str, reason: str) -> c.Check:
+        if ended_early is not None:
+            return c.failed_to_run(name, f"{reason}: run ended early: {ended_early}")
+        return c.not_delivered(name, reason)
+
+    checks = [_self_test_check(unit.self_test, missing)]
     if not unit.measuring:
-        return _after_failed_self_test(unit, step_set)
-    statistics = unit_statistics(unit, limits.rms_confidence)
-    azimuth, pitch, roll = (statistics[k] for k in STATISTIC_KEYS)
-    checks: list[c.Check] = [_self_test_check(unit.self_test)]
-
-    if "power_on" in step_set:
-        ttfn = unit.time_to_first_north_s
-        checks.append(
-            c.check_limit("time_to_first_north_s", ttfn, limits.time_to_first_north_s, "s")
-            if ttfn is not None
-            else c.failed_to_run("time_to_first_north_s", "no automatic power-on result")
-        )
-    if "orientations" in step_set:
-        if azimuth["n"] == 0:
-            reason = skipped_accuracy or "no valid orientation measurement"
-            accuracy_names = (
-                "azimuth_rms_deg",
-                "azimuth_max_abs_deg",
-                "azimuth_mean_deg",
-                "pitch_max_abs_deg",
-                "roll_max_abs_deg",
-                "firmware_arithmetic_deg",
-            )
-            checks += [c.failed_to_run(name, reason) for name in accuracy_names]
-        else:
-            firmware = [
-                m["error"]["firmware_arithmetic_deg"]
-                for m in unit.measurements
-                if m["error"]["firmware_arithmetic_deg"] is not None
-            ]
-            checks += [
-                c.check_limit(
-                    "azimuth_rms_deg",
-                    azimuth["rms"],
-                    limits.azimuth_rms_deg,
-                    "deg",
-                    upper_bound=azimuth["rms_upper_bound"],
-                    detail=f"n={azimuth['n']}, {limits.rms_confidence:.0%} upper bound "
-                    f"{azimuth['rms_upper_bound']:.4f} deg",
-                ),
-                c.check_limit(
-                    "azimuth_max_abs_deg", azimuth["max_abs"], limits.azimuth_max_abs_deg, "deg"
-                ),
-                c.check_limit(
-                    "azimuth_mean_deg",
-                    azimuth["mean"],
-                    limits.azimuth_mean_deg,
-                    "deg",
-                    absolute=True,
-                ),
-                c.check_limit(
-                    "pitch_max_abs_deg", pitch["max_abs"], limits.pitch_max_abs_deg, "deg"
-                ),
-                c.check_limit("roll_max_abs_deg", roll["max_abs"], limits.roll_max_abs_deg, "deg"),
-                c.check_limit(
-                    "firmware_arithmetic_deg",
-                    max(firmware) if firmware else None,
-                    limits.firmware_arithmetic_deg,
-                    "deg",
-                    detail="unit's answer against ICD part C recomputed from its RAW",
-                ),
-            ]
-    checks.append(
-        _flag_check("motion_detected", _special(unit, "motion"), "MOTION", step_set, skipped)
-    )
-    checks.append(
-        _flag_check("tilt_alarm", _special(unit, "tilt_alarm"), "TILT_EXCEEDED", step_set, skipped)
-    )
-    if "latitude_range" in step_set:
-        answer = unit.latitude_range
-        checks.append(
-            c.check_expected(
-                "latitude_range", answer, "PARAM_RANGE", "SET_LATITUDE out of range must be refused"
-            )
-            if answer is not None
-            else c.failed_to_run("latitude_range", "not measured")
-        )
-    return checks
-
-
-MEASURING_CHECKS = (
-    ("power_on", "time_to_first_north_s"),
-    ("orientations", "azimuth_rms_deg"),
-    ("orientations", "azimuth_max_abs_deg"),
-    ("orientations", "azimuth_mean_deg"),
-    ("orientations", "pitch_max_abs_deg"),
-    ("orientations", "roll_max_abs_deg"),
-    ("orientations", "firmware_arithmetic_deg"),
-    ("motion", "motion_detected"),
-    ("tilt_alarm", "tilt_alarm"),
-)
-
-
-def _after_failed_self_test(unit: UnitState, steps: set[str]) -> list[c.Check]:
-    """A unit whose self-test failed refuses MEASURE: its verdict is the self-test's."""
-    reason = "not measured: the self-test failed (MEASURE answers SELF_TEST_FAILED)"
-    checks = [_self_test_check(unit.self_test)]
-    checks += [c.skipped(name, reason) for step, name in MEASURING_CHECKS if step in steps]
-    if "latitude_range" in steps and unit.latitude_range is not None:
-        checks.append(c.check_expected("latitude_range", unit.latitude_range, "PARAM_RANGE"))
+        # A unit whose self-test failed refuses MEASURE: its verdict is the self-test's.
+        reason = "not measured: the self-test failed (MEASURE answers SELF_TEST_FAILED)"
+        checks += [c.skipped(name, reason) for _, name in MEASURING_CHECKS]
+    else:
+        if "power_on" in step_set:
+            checks.append(_time_to_first_north(unit, limits, missing))
+        if "orientations" in step_set:
+            checks += _accuracy(unit, limits, missing)
+        checks += [_flag_check(name, unit, step_set, skipped, missing) for name in FLAG_CHECKS]
+    checks.append(_latitude_range(unit, step_set, missing))
     return checks
