@@ -43,13 +43,15 @@ __all__ = ["RateTable", "TableAttitude", "TableError", "TableStatus"]
 logging.getLogger("pymodbus").addHandler(logging.NullHandler())
 
 DEFAULT_TCP_PORT = 502
+# STOP is what every abort relies on: worth a few more tries than any other command.
+STOP_ATTEMPTS = 3
 DEFAULT_BAUDRATE = 115200
 MAX_READ_WORDS = 125  # Modbus limit for one read of registers
 
 # Poll every 0.1 instrument second: 10 Hz on hardware, about 1 ms of wall time at a time
 # scale of 100, so that a move ends at most one poll after the table reports IN_POSITION.
 POLL_INSTRUMENT_S = 0.1
-MIN_POLL_WALL_S = 0.0005
+MIN_POLL_WALL_S = 0.002
 # A move's default timeout: twice the travel at slew speed, plus this for the 0.5 s settle,
 # acceleration on a real table and slack (instrument seconds).
 MOVE_MARGIN_S = 10.0
@@ -234,14 +236,18 @@ class RateTable:
             raise
 
     def stop(self) -> bool:
-        """Stop and hold. Safe at any time, even after errors: never raises; False if the
-        table could not be told."""
-        try:
-            self._command(Command.STOP)
-            self._write_holding({"mode": self._map.modes.code(Mode.STOP)})
-        except TableError:
-            return False
-        return True
+        """Stop and hold. Safe at any time, even after errors: never raises. A STOP lost on
+        the link is sent again, up to STOP_ATTEMPTS times, until the table reads back not
+        MOVING; False if it never did."""
+        for _ in range(STOP_ATTEMPTS):
+            try:
+                self._command(Command.STOP)
+                self._write_holding({"mode": self._map.modes.code(Mode.STOP)})
+                if not self.status().moving:
+                    return True
+            except TableError:
+                pass
+        return False
 
     def clear_fault(self) -> TableStatus:
         """CLEAR_FAULT; TableError if the fault persists (e.g. the emergency stop is held)."""
@@ -278,6 +284,8 @@ class RateTable:
 
     def _power_coils(self, slot: int | None) -> tuple[int, ...]:
         coils = self._map.coils
+        if coils is None:
+            raise BadInput(f"{self.url}: the table map has no dut_power coil")
         if slot is None or not coils.per_slot:
             return coils.addresses
         if not 0 <= slot < len(coils.addresses):
