@@ -17,13 +17,14 @@ from pathlib import Path
 from typing import Any, ClassVar
 from urllib.parse import urlsplit, urlunsplit
 
-from bench.errors import BenchError
+from bench.errors import RunAborted
 
 POSTGRES_SCHEMES = ("postgresql://", "postgres://")
 
 
-class ResultsDBError(BenchError):
-    """The results database refused or failed an operation (one line, driver detail kept)."""
+class ResultsDBError(RunAborted):
+    """The results database refused or failed an operation (one line, driver detail kept);
+    the run cannot store its results, so it ends as one that could not finish (exit 3)."""
 
 
 def one_line(text: str) -> str:
@@ -31,22 +32,19 @@ def one_line(text: str) -> str:
     return " ".join(text.split())
 
 
-def checked_params(params: Sequence[Any]) -> tuple[Any, ...]:
-    """The parameters unchanged, after refusing text that one of the two engines cannot hold.
+def storable_text(value: str) -> str:
+    """Text as both engines can hold it: NUL and lone surrogates as visible escapes.
 
     PostgreSQL text cannot contain NUL and neither driver can encode a lone surrogate; SQLite
-    would store both. Refusing them in both backends keeps the two databases identical.
+    would store both. A unit's strings are data and may hold anything: escaping them the same
+    way in both backends keeps the two databases identical and the run going.
     """
-    for value in params:
-        if not isinstance(value, str):
-            continue
-        if "\x00" in value:
-            raise ValueError(f"text {value!r} contains NUL, which PostgreSQL cannot store")
-        try:
-            value.encode("utf-8")
-        except UnicodeEncodeError:
-            raise ValueError(f"text {value!r} is not encodable as UTF-8") from None
-    return tuple(params)
+    return value.replace("\x00", "\\x00").encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def checked_params(params: Sequence[Any]) -> tuple[Any, ...]:
+    """The parameters with every text made storable (see `storable_text`)."""
+    return tuple(storable_text(v) if isinstance(v, str) else v for v in params)
 
 
 class Backend(ABC):

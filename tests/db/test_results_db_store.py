@@ -173,11 +173,12 @@ def test_any_text_serial_round_trips(db: ResultsDB, serial: str) -> None:
     assert serial in {row["serial"] for row in db.history(serial=serial)}
 
 
-def test_nul_is_refused_alike_by_both_backends(db: ResultsDB) -> None:
+def test_nul_and_lone_surrogates_are_stored_as_escapes_alike_by_both_backends(
+    db: ResultsDB,
+) -> None:
     db.begin_run(sample.run_info("run-1", "2024-05-01T10:00:00Z"))
-    with pytest.raises(ValueError, match="NUL"):
-        db.record_unit("run-1", sample.unit("NF\x00-0001"))
-    assert db.history() == []
+    db.record_unit("run-1", sample.unit("NF\x00-0001\udc80"))
+    assert [row["serial"] for row in db.history()] == ["NF\\x00-0001\\udc80"]
 
 
 def test_missing_optional_keys_are_null(db: ResultsDB) -> None:
