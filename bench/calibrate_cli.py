@@ -77,8 +77,6 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
     """Run the plan, estimate, optionally write; returns calibration.json's content."""
     sequencer = bench.sequencer
     sequencer.run()
-    if len(sequencer.sessions) != 1:
-        raise BadInput("calibrate: one unit at a time (--units 1, one --instrument)")
     session = sequencer.sessions[0]
     unit = sequencer.unit(session.slot)
     records = [m for m in unit.measurements if m["step"] == "orientation" and m["raw"]]
@@ -134,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.verify and not args.write:
         raise BadInput("--verify: needs --write (nothing new to verify)")
     options: RunOptions = options_from(args, args.plan)
+    if options.units > 1 or len(resolved_station(options).units) > 1:
+        raise BadInput("--units: one unit at a time (the station must have one unit)")
     # As for `run`: a signal interrupts the run in progress, a late one only notes itself.
     with stop_signals_raise() as signals, contextlib.ExitStack() as stack:
         try:

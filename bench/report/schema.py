@@ -18,9 +18,21 @@ def report_schema() -> dict[str, Any]:
     return json.loads(files("bench").joinpath("schemas/report-1.json").read_text("utf-8"))
 
 
-def validate_report(report: Mapping[str, Any]) -> None:
-    """Raise jsonschema.ValidationError if the report does not follow its schema."""
-    validator = jsonschema.Draft202012Validator(
+def _validator() -> jsonschema.Draft202012Validator:
+    return jsonschema.Draft202012Validator(
         report_schema(), format_checker=jsonschema.Draft202012Validator.FORMAT_CHECKER
     )
-    validator.validate(report)
+
+
+def validate_report(report: Mapping[str, Any]) -> None:
+    """Raise jsonschema.ValidationError if the report does not follow its schema."""
+    _validator().validate(report)
+
+
+def schema_problem(report: Mapping[str, Any]) -> str | None:
+    """Where the report first departs from its schema, in one line; None if it follows it."""
+    error = jsonschema.exceptions.best_match(_validator().iter_errors(report))
+    if error is None:
+        return None
+    where = "/".join(str(part) for part in error.absolute_path) or "(top level)"
+    return f"{where}: {error.message}"

@@ -10,7 +10,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bench.report.schema import validate_report
+from bench.errors import RunAborted
+from bench.report.schema import schema_problem
 from bench.run.observer import Record, RunObserver
 
 if TYPE_CHECKING:
@@ -93,16 +94,20 @@ class ConsoleProgress(RunObserver):
 def build_observers(
     options: RunOptions, run_id: str, run_dir: Path, total: int
 ) -> list[RunObserver]:
-    observers: list[RunObserver] = [
-        DatabaseWriter(options.db_url or options.out_dir / "results.sqlite")
-    ]
+    database = DatabaseWriter(options.db_url or options.out_dir / "results.sqlite")
+    observers: list[RunObserver] = [database]
     if options.rerun != "off":
         # rerun-sdk takes a second to import: only a run that records pays for it.
         from bench.recording import RerunRecorder
 
-        observers.append(
-            RerunRecorder(run_id, options.rerun, path=run_dir / "run.rrd", url=options.rerun_url)
-        )
+        try:
+            recorder = RerunRecorder(
+                run_id, options.rerun, path=run_dir / "run.rrd", url=options.rerun_url
+            )
+        except BaseException:
+            database.db.close()
+            raise
+        observers.append(recorder)
     if options.progress:
         observers.append(ConsoleProgress(total))
     return observers
@@ -116,14 +121,23 @@ def write_json_atomically(path: Path, document: Mapping[str, Any]) -> None:
 
 
 def write_outputs(report: Mapping[str, Any], run_dir: Path, observer: RunObserver) -> None:
+    """report.json, report.html and junit.xml, then every observer closes, whatever failed.
+
+    A report that breaks its own schema is a bench bug: it is still written (nothing is
+    lost) and the run ends with one line saying where the report departs from the schema.
+    """
     from bench.report.html import write_html
     from bench.report.junit import write_junit
 
-    validate_report(report)
-    write_json_atomically(run_dir / "report.json", report)
-    write_html(report, run_dir / "report.html")
-    write_junit(report, run_dir / "junit.xml")
-    observer.run_finished(report)
+    try:
+        write_json_atomically(run_dir / "report.json", report)
+        problem = schema_problem(report)
+        write_html(report, run_dir / "report.html")
+        write_junit(report, run_dir / "junit.xml")
+    finally:
+        observer.run_finished(report)
+    if problem is not None:
+        raise RunAborted(f"{run_dir / 'report.json'}: does not follow its schema: {problem}")
 
 
 def checks_table(report: Mapping[str, Any]) -> str:

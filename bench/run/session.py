@@ -286,7 +286,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     with stop_signals_raise() as signals, emulator_for(options, station) as station:
         run_id = resume_state.header["run_id"] if resume_state else new_run_id()
         staging = options.resume or options.out_dir / STAGING / run_id
-        staging.mkdir(parents=True, exist_ok=True)
+        _make_run_dir(staging)
         table_map = load_table_map(station.table.map)
         table = RateTable(
             station.table.url,
@@ -309,17 +309,17 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
 
         try:
             table.connect()
-            drivers = [
-                open_unit(
-                    unit.port,
-                    unit.baudrate,
-                    slot=unit.slot,
-                    time_scale=station.time_scale,
-                    capture_dir=staging,
-                    reconnect_s=options.reconnect_s,
+            for unit in station.units:  # one by one: those opened are closed if one fails
+                drivers.append(
+                    open_unit(
+                        unit.port,
+                        unit.baudrate,
+                        slot=unit.slot,
+                        time_scale=station.time_scale,
+                        capture_dir=staging,
+                        reconnect_s=options.reconnect_s,
+                    )
                 )
-                for unit in station.units
-            ]
             if resume_state is None:
                 # The copies first: a journal with a header is a run that can be resumed.
                 shutil.copyfile(options.plan_path, staging / "plan.toml")
@@ -389,7 +389,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
             record("timeline", entry={"t_wall_s": _since(started_wall), "slot": None, "what": what})
         if sequencer is not None and not complete:
             with contextlib.suppress(Exception):
-                sequencer.judge(skipped_accuracy=f"run ended early: {error}")
+                sequencer.judge(ended_early=error)
         unit_verdicts = [u.verdict for u in state.units.values()]
         verdict = run_verdict(unit_verdicts) if complete else "error"
         record(
@@ -508,3 +508,14 @@ def _replay_measurements(state: RunState, observer: RunObserver) -> None:
     for unit in state.units.values():
         for record in unit.measurements:
             observer.measurement(0.0, unit.slot, record)
+
+
+def _make_run_dir(run_dir: Path) -> None:
+    """The run folder, and proof that it takes files: an unwritable --out is bad input."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".writable"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise BadInput(f"--out: cannot write {run_dir}: {exc.strerror or exc}") from None
