@@ -301,7 +301,8 @@ class TableMap(StrictModel):
     axes: Axes
     holding: HoldingRegisters
     input: InputRegisters
-    coils: Coils
+    # None: the units are powered from outside the table (a bench supply the bench cannot switch).
+    coils: Coils | None = None
     status_bits: StatusBits
     modes: Modes
     commands: Commands

@@ -42,7 +42,8 @@ class TableRegisters:
     def __init__(self, sim: TableSimulator, table_map: TableMap):
         self._sim = sim
         self._map = table_map
-        self._coil_index = {address: i for i, address in enumerate(table_map.coils.addresses)}
+        addresses = table_map.coils.addresses if table_map.coils else ()
+        self._coil_index = {address: i for i, address in enumerate(addresses)}
 
     def device(self, device_id: int) -> SimDevice:
         """A pymodbus device with one block per table: coils, discrete inputs, holding, input."""
@@ -53,9 +54,10 @@ class TableRegisters:
                 for reg in registers.values()
             ]
 
+        # pymodbus needs a non-empty coil block; a table without coils refuses every access.
         coils = [
             SimData(address=address, values=[False], datatype=DataType.BITS)
-            for address in self._map.coils.addresses
+            for address in self._coil_index or (0,)
         ]
         # pymodbus needs a non-empty discrete-input block; the action refuses every access.
         discrete = [SimData(address=0, values=[False], datatype=DataType.BITS)]
@@ -75,6 +77,8 @@ class TableRegisters:
         if function_code in _DISCRETE_INPUT_FUNCTIONS:
             return ExcCodes.ILLEGAL_ADDRESS
         if function_code in _COIL_FUNCTIONS:
+            if not self._coil_index:
+                return ExcCodes.ILLEGAL_ADDRESS
             if values is not None:
                 return self._write_coils(address, [bool(v) for v in values])
             self._fill_coils(start, registers)

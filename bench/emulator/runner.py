@@ -190,8 +190,9 @@ def start_emulator(
     if table not in ("tcp", "rtu"):
         raise BadInput(f"table must be 'tcp' or 'rtu', not {table!r}")
     layout = table_map if isinstance(table_map, TableMap) else load_table_map(Path(table_map))
-    coils = len(layout.coils.addresses)
-    if layout.coils.per_slot and coils < count:
+    per_slot = layout.coils is not None and layout.coils.per_slot
+    coils = len(layout.coils.addresses) if layout.coils else 1
+    if per_slot and coils < count:
         raise BadInput(f"the table map has {coils} dut_power coils for {count} units")
     if not time_scale > 0:
         raise BadInput(f"time scale must be positive, not {time_scale!r}")
@@ -213,7 +214,7 @@ def start_emulator(
                 north_offset_deg=north_offset_deg,
                 slot_offset_deg=None if slot_offsets is None else slot_offsets[slot],
                 dial_latitude_deg=dial_latitude_deg,
-                power_coil=slot if layout.coils.per_slot else 0,
+                power_coil=slot if per_slot else 0,
                 serial=serials[slot],
             )
             for slot, profile in enumerate(chosen)

@@ -179,7 +179,8 @@ class TableSimulator:
             clock,
             limits={axis: (t.min_deg, t.max_deg) for axis, t in travel.items()},
             axes=table_map.axes.names,
-            power_coils=len(table_map.coils.addresses),
+            # Without coils the units hang on one supply outside the map, switched by nobody.
+            power_coils=len(table_map.coils.addresses) if table_map.coils else 1,
             rate_limit_dps=table_map.rate_limit_dps,
             slew_dps=table_map.slew_default_dps,
         )
