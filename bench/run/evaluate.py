@@ -67,13 +67,25 @@ def reference_attitude(
 
 
 def predicted_error(truth: Mapping[str, float], latitude_deg: float, spec: model.UnitSpec) -> dict:
-    """The error budget of the unit's nominal spec at this orientation."""
+    """The error the unit's nominal spec predicts at this orientation.
+
+    The plan's spec gives residuals as 1-sigma bounds of unknown sign, so the prediction is
+    centred on zero and its 1-sigma is the root sum of squares of the noise floor and every
+    residual's effect here (eqs. (11), (16), eta/2 and the accelerometer term); the terms are
+    reported beside it, each as the shift its bound would cause.
+    """
     budget = model.error_budget(
-        truth["azimuth_deg"], truth["pitch_deg"], truth["roll_deg"], latitude_deg, spec
+        truth["azimuth_deg"],
+        truth["pitch_deg"],
+        truth["roll_deg"],
+        latitude_deg,
+        spec,
+        terms_in_sigma=True,
     )
     return {
-        "mean_deg": float(budget.mean_deg),
+        "mean_deg": 0.0,
         "sigma_deg": float(budget.sigma_deg),
+        "noise_sigma_deg": float(budget.noise_sigma_deg),
         "drift_deg": float(budget.drift_deg),
         "index_deg": float(budget.index_deg),
         "latitude_deg": float(budget.latitude_deg),
