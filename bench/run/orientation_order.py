@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Protocol, TypeVar
 
+from bench.config.table_map import short_way
+
 
 class Attitude(Protocol):
     azimuth_deg: float
@@ -21,15 +23,10 @@ class Attitude(Protocol):
 A = TypeVar("A", bound=Attitude)
 
 
-def azimuth_travel(from_deg: float, to_deg: float) -> float:
-    """Degrees the azimuth axis turns going the short way round."""
-    return abs((to_deg - from_deg + 180.0) % 360.0 - 180.0)
-
-
 def move_travel(here: Mapping[str, float], there: Attitude) -> float:
     """The farthest any axis turns between two attitudes, which sets the time of the move."""
     return max(
-        azimuth_travel(here["azimuth_deg"], there.azimuth_deg),
+        abs(short_way(here["azimuth_deg"], there.azimuth_deg)),
         abs(there.pitch_deg - here["pitch_deg"]),
         abs(there.roll_deg - here["roll_deg"]),
     )
