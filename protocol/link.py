@@ -2,16 +2,19 @@
 
 One reader thread owns the port's input: it decodes frames, hands the reply of the command
 outstanding to the thread waiting in `request()`, counts and drops replies that match
-nothing, and records every event in a bounded history before calling subscribers. Waiting
-for an event is a scan of that history from a cursor the caller took *before* sending the
-command that causes the event, so an event that arrives before the caller starts waiting
-is never lost.
+nothing, and records every event in a bounded history. It never runs a subscriber: a slow
+callback would stop it reading, and the second half of a frame read late is dropped as
+stale by the receiver. Callbacks are queued instead, in arrival order, to one dispatcher
+thread per link. Waiting for an event is a scan of the history from a cursor the caller
+took *before* sending the command that causes the event, so an event that arrives before
+the caller starts waiting is never lost.
 """
 
 from __future__ import annotations
 
 import itertools
 import logging
+import queue
 import random
 import threading
 import time
@@ -23,7 +26,7 @@ from typing import Any
 
 import serial
 
-from protocol.capture import CaptureWriter
+from protocol.capture import CaptureWriter, Direction
 from protocol.frame import (
     MAX_PAYLOAD,
     MIN_FRAME_SIZE,
@@ -54,6 +57,8 @@ DEFAULT_EVENT_HISTORY = 1024
 # A.6: the replay memory does not survive a reboot, so these two are sent once only.
 NEVER_RETRANSMITTED = frozenset({MsgId.RESET, MsgId.POWER_OFF})
 _READ_POLL_S = 0.1  # how often an idle reader wakes to notice close()
+# How long close() lets the callbacks of events already received run before dropping the rest.
+CLOSE_DRAIN_S = 1.0
 
 
 class LinkError(Exception):
@@ -142,14 +147,20 @@ class _Pending:
 
 EventCallback = Callable[[Packed, Frame], None]
 BootIdCallback = Callable[[int | None, int], None]
+# One queued notification: the callbacks registered when it arrived, the list they must
+# still be in when their turn comes (an unsubscribed callback is not called), the arguments.
+_Call = tuple[list[Any], list[Any], tuple[Any, ...]]
 
 
 class Link:
     """A host link to one north finder over any pyserial URL (a tty path, socket://, ...).
 
-    Callbacks run on the reader thread: they must return quickly and must not call
-    `request()` (its reply would have to come through the very thread they are blocking).
-    A `capture` is written to, not closed: it belongs to the caller.
+    Callbacks run, one at a time and in arrival order, on the link's dispatcher thread, so a
+    slow one delays the callbacks after it but never a reply or an event's arrival in the
+    history. They must not call `request()`: a command from inside the notification stream
+    would hold up every later callback for a round trip (or its retransmissions).
+    A `capture` is written to, not closed: it belongs to the caller; a capture that cannot be
+    written closes the link, since a run must not go on without its evidence.
     """
 
     def __init__(
@@ -190,10 +201,16 @@ class Link:
         self._boot_id: int | None = None
         self._closed: str | None = None
         self._stopping = False
+        self._calls: queue.SimpleQueue[_Call | None] = queue.SimpleQueue()  # None: no more
+        self._calls_dropped = False  # set by close() once it stops waiting for the callbacks
         self._counts = dict.fromkeys(
             (field.name for field in fields(LinkCounters) if field.name != "decoder"), 0
         )
+        self._dispatcher = threading.Thread(
+            target=self._run_callbacks, name=f"link callbacks {url}", daemon=True
+        )
         self._reader = threading.Thread(target=self._read_loop, name=f"link {url}", daemon=True)
+        self._dispatcher.start()
         self._reader.start()
 
     # Commands.
@@ -213,8 +230,8 @@ class Link:
         the port is gone, BadReply for a matching reply that cannot be decoded. RESET and
         POWER_OFF are never retransmitted.
         """
-        if threading.current_thread() is self._reader:
-            raise RuntimeError("request() from a link callback would wait for its own thread")
+        if threading.current_thread() is self._dispatcher:
+            raise RuntimeError("request() from a link callback would hold up every later one")
         msg_id = getattr(command, "MSG_ID", None)
         if msg_id not in COMMANDS or type(command) is not COMMANDS[msg_id][0]:
             raise TypeError(f"{type(command).__name__} is not a command of ICD A.3")
@@ -268,8 +285,7 @@ class Link:
         return True
 
     def _write(self, data: bytes) -> None:
-        if self._capture is not None:
-            self._capture.write("tx", time.monotonic(), data)
+        self._record("tx", time.monotonic(), data)
         try:
             self._port.write(data)
         except (serial.SerialException, OSError) as exc:
@@ -277,10 +293,24 @@ class Link:
             raise LinkClosed(f"{self.url}: write failed: {exc}") from None
         self._count("bytes_tx", len(data))
 
+    def _record(self, direction: Direction, now: float, data: bytes) -> None:
+        """Append `data` to the capture; a capture that fails (disk full) closes the link."""
+        if self._capture is None or not data:
+            return
+        try:
+            self._capture.write(direction, now, data)
+        except OSError as exc:
+            reason = f"capture {self._capture.path} failed: {exc}"
+            self._fail(reason)
+            raise LinkClosed(f"{self.url}: {reason}") from None
+
     # Events and boot detection.
 
     def subscribe(self, callback: EventCallback) -> Callable[[], None]:
-        """Call `callback(event, frame)` for every event from now on; returns the unsubscriber."""
+        """Call `callback(event, frame)` for every event from now on; returns the unsubscriber.
+
+        An unsubscribed callback is not called again, not even for events already queued.
+        """
         with self._lock:
             self._subscribers.append(callback)
         return lambda: self._remove(self._subscribers, callback)
@@ -367,7 +397,12 @@ class Link:
             self._changed.notify_all()
 
     def close(self) -> None:
-        """Stop the reader and close the port; waiting calls raise LinkClosed."""
+        """Stop the reader and close the port; waiting calls raise LinkClosed.
+
+        The callbacks of the events already received still run, so that none is lost, for up
+        to CLOSE_DRAIN_S: then close() returns anyway (a callback may be blocked) and the
+        callbacks not started yet are dropped, so none starts after close() has returned.
+        """
         self._stopping = True
         cancel_read = getattr(self._port, "cancel_read", None)
         if cancel_read is not None:
@@ -375,6 +410,16 @@ class Link:
         self._reader.join(timeout=2 * _READ_POLL_S + 1)
         self._port.close()
         self._fail("closed by the host")
+        if threading.current_thread() is self._dispatcher:
+            return  # a callback closing the link: the ones after it still run
+        self._dispatcher.join(timeout=CLOSE_DRAIN_S)
+        if self._dispatcher.is_alive():
+            self._calls_dropped = True
+            log.warning(
+                "%s: callbacks still running %s s after close(); dropping the rest",
+                self.url,
+                CLOSE_DRAIN_S,
+            )
 
     def __enter__(self) -> Link:
         return self
@@ -390,6 +435,19 @@ class Link:
     # The reader thread.
 
     def _read_loop(self) -> None:
+        # However the reader ends, waiters learn why (LinkClosed) and the dispatcher finishes
+        # the callbacks queued so far, then stops.
+        try:
+            self._read_until_stopped()
+        except LinkClosed as exc:
+            log.error("link reader stopped: %s", exc)
+        except Exception as exc:  # a bug must not leave the link open with nobody reading
+            log.exception("link reader of %s failed", self.url)
+            self._fail(f"reader failed: {exc!r}")
+        finally:
+            self._calls.put(None)
+
+    def _read_until_stopped(self) -> None:
         port = self._port
         while not self._stopping:
             try:
@@ -399,8 +457,7 @@ class Link:
                     self._fail(f"read failed: {exc}")
                 return
             now = time.monotonic()
-            if data and self._capture is not None:
-                self._capture.write("rx", now, data)
+            self._record("rx", now, data)
             # An empty read still lets the receiver drop a partial frame gone stale.
             frames = self._decoder.feed(data, now)
             with self._lock:
@@ -408,9 +465,9 @@ class Link:
                 self._decoder_counters = self._decoder.counters
                 self._counts["bytes_rx"] += len(data)
             for frame in frames:
-                self._dispatch(frame, now)
+                self._take_frame(frame, now)
 
-    def _dispatch(self, frame: Frame, now: float) -> None:
+    def _take_frame(self, frame: Frame, now: float) -> None:
         if frame.is_command:
             self._count("ignored_commands")
             return
@@ -448,9 +505,7 @@ class Link:
             self._event_index += 1
             self._counts["events"] += 1
             self._changed.notify_all()
-            subscribers = list(self._subscribers)
-        for callback in subscribers:
-            self._call(callback, message, frame)
+            self._queue_call(self._subscribers, message, frame)
 
     def _note_boot_id(self, boot_id: int) -> None:
         with self._lock:
@@ -460,13 +515,27 @@ class Link:
             self._boot_id = boot_id
             if old is not None:
                 self._counts["boot_id_changes"] += 1
-            callbacks = list(self._boot_id_callbacks)
-        for callback in callbacks:
-            self._call(callback, old, boot_id)
+            self._queue_call(self._boot_id_callbacks, old, boot_id)
+
+    def _queue_call(self, registry: list[Any], *args: Any) -> None:
+        """Queue a call of the callbacks registered now; the caller holds the lock."""
+        if registry:
+            self._calls.put((list(registry), registry, args))
+
+    # The dispatcher thread.
+
+    def _run_callbacks(self) -> None:
+        while (call := self._calls.get()) is not None and not self._calls_dropped:
+            callbacks, registry, args = call
+            for callback in callbacks:
+                with self._lock:
+                    wanted = callback in registry and not self._calls_dropped
+                if wanted:
+                    self._call(callback, *args)
 
     @staticmethod
     def _call(callback: Callable[..., None], *args: Any) -> None:
-        # A failing callback is the caller's bug; it must not take the reader thread down.
+        # A failing callback is the caller's bug; it must not stop the callbacks after it.
         try:
             callback(*args)
         except Exception:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import select
 import threading
+import time
 import tty
 from collections.abc import Callable, Iterator
 
@@ -17,8 +18,10 @@ import pytest
 
 from protocol import messages as m
 from protocol.device import DeviceEndpoint, IncomingCommand
+from protocol.link import Link
 
 BOOT_ID = 0x1111_0001
+BAUD = 921600  # a pty ignores it; it keeps the per-attempt wire allowance small (12 ms)
 
 CANNED: dict[type, m.Packed] = {
     m.GetInfo: m.Info("NF-0007", "3.2.1", 1, 0, m.Capabilities.GET_SAMPLES, BOOT_ID),
@@ -99,3 +102,27 @@ def pty_unit() -> Iterator[Callable[..., PtyUnit]]:
     yield start
     for unit in units:
         unit.close()
+
+
+@pytest.fixture
+def open_link() -> Iterator[Callable[..., Link]]:
+    """A factory: `open_link(unit, **options)` opens a link to the unit; all closed after."""
+    links: list[Link] = []
+
+    def start(unit: PtyUnit, **options) -> Link:
+        links.append(Link(unit.path, baudrate=BAUD, **options))
+        return links[-1]
+
+    yield start
+    for link in links:
+        link.close()
+
+
+def until(condition: Callable[[], object], timeout_s: float = 2.0) -> bool:
+    """Poll `condition` until it holds (True) or `timeout_s` has passed (False)."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True

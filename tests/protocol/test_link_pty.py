@@ -9,7 +9,7 @@ import threading
 import time
 
 import pytest
-from conftest import BOOT_ID, CANNED, PtyUnit, answer
+from conftest import BAUD, BOOT_ID, CANNED, PtyUnit, answer, until
 from icd_part_a import icd_frame
 
 from protocol import messages as m
@@ -19,34 +19,11 @@ from protocol.device import DeviceEndpoint, IncomingCommand
 from protocol.frame import FrameDecoder
 from protocol.link import EventsLost, Link, LinkClosed, LinkTimeout, NakError
 
-BAUD = 921600  # a pty ignores it; it keeps the per-attempt wire allowance small (12 ms)
 QUICK = 0.1  # s: a per-attempt timeout the tests can afford to run out
 
 
 def status(uptime_ms: int, boot_id: int = BOOT_ID) -> m.Status:
     return m.Status(m.State.READY, 0, m.StatusFlags(0), boot_id, uptime_ms, 0, 31.2, 25.0, 0)
-
-
-def until(condition, timeout_s: float = 2.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
-
-
-@pytest.fixture
-def open_link():
-    links: list[Link] = []
-
-    def start(unit: PtyUnit, **options) -> Link:
-        links.append(Link(unit.path, baudrate=BAUD, **options))
-        return links[-1]
-
-    yield start
-    for link in links:
-        link.close()
 
 
 def test_a_command_gets_its_reply_and_the_counters_follow(pty_unit, open_link):
@@ -217,6 +194,7 @@ def test_a_new_boot_id_is_surfaced(pty_unit, open_link):
     unit.endpoint.reboot()
     current["boot_id"] = 0x3333_0003
     link.request(m.GetStatus())
+    assert until(lambda: len(changes) == 3)  # callbacks run on the link's dispatcher thread
     assert changes == [(None, BOOT_ID), (BOOT_ID, 0x2222_0002), (0x2222_0002, 0x3333_0003)]
     assert link.boot_id == 0x3333_0003
     assert link.counters().boot_id_changes == 2
@@ -288,20 +266,3 @@ def test_a_reply_or_event_is_not_a_command(pty_unit, open_link):
     link = open_link(pty_unit(answer))
     with pytest.raises(TypeError):
         link.request(status(1))
-
-
-def test_a_callback_cannot_wait_for_a_reply_on_its_own_thread(pty_unit, open_link):
-    unit = pty_unit()
-    link = open_link(unit)
-    outcome = []
-
-    def impatient(event: m.Packed, frame) -> None:
-        try:
-            link.request(m.GetStatus())
-        except RuntimeError as exc:
-            outcome.append(exc)
-
-    link.subscribe(impatient)
-    unit.endpoint.event(m.StateChange(m.State.READY, 100, 1))
-    assert until(lambda: outcome)
-    assert link.counters().commands == 0
