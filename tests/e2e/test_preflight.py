@@ -47,3 +47,14 @@ def test_a_tilt_beyond_the_tables_travel_is_bad_input_naming_plan_and_value(
     assert len(error.splitlines()) == 1 and "Traceback" not in error
     assert str(plan) in error and "pitch_deg" in error and "10.0" in error
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("journal.jsonl"))
+
+
+def test_an_unwritable_out_folder_is_bad_input_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocked = tmp_path / "a-file"
+    blocked.write_text("not a folder")
+    code = main(["run", "--emulate", "--out", str(blocked / "reports"), "--no-progress"])
+    error = capsys.readouterr().err.strip()
+    assert code == 2
+    assert error.startswith("northbench run: --out:") and len(error.splitlines()) == 1
