@@ -25,14 +25,14 @@ from bench.errors import BadInput, RunAborted
 from bench.run import evaluate
 from bench.run.checks import error_statistics
 from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
+from bench.run.emulated import started_emulator
 from bench.run.session import (
     Bench,
     RunOptions,
     resolved_station,
     run_session,
-    started_emulator,
-    stop_signals_raise,
 )
+from bench.run.signals import stop_signals_raise
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
 # Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.

@@ -10,7 +10,8 @@ from bench.drivers.northfinder import RECONNECT_WINDOW_S
 from bench.errors import BadInput
 from bench.run.checks import exit_code
 from bench.run.outputs import checks_table
-from bench.run.session import Bench, RunOptions, run_session, stop_signals_raise
+from bench.run.session import Bench, RunOptions, run_session
+from bench.run.signals import stop_signals_raise
 
 FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
 DEFAULT_PLAN = FIXTURES / "plans" / "acceptance.toml"

@@ -13,11 +13,9 @@ import dataclasses
 import datetime as dt
 import secrets
 import shutil
-import signal
 import subprocess
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,11 +30,13 @@ from bench.drivers.ratetable import RateTable
 from bench.errors import BadInput, BenchError, RunAborted
 from bench.run import evaluate
 from bench.run.checks import run_verdict
+from bench.run.emulated import emulator_for
 from bench.run.journal import Journal, read_journal
 from bench.run.observer import ObserverGroup, RunObserver
 from bench.run.outputs import build_observers, write_outputs
 from bench.run.preflight import check_plan_fits_table
 from bench.run.sequencer import Sequencer, UnitSession, utc_now
+from bench.run.signals import Interrupted, stop_signals_raise
 from bench.run.state import RunState
 from bench.safe_names import safe_component
 
@@ -45,11 +45,6 @@ if TYPE_CHECKING:
 
 STAGING = ".staging"
 TABLE_MAP_COPY = "table-map.toml"
-FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
-
-
-class Interrupted(RunAborted):
-    """SIGINT or SIGTERM: the partial report is written and the run can be resumed."""
 
 
 @dataclass
@@ -105,106 +100,6 @@ def unit_spec(plan: Plan) -> model.UnitSpec:
         arw_dpsh=spec.arw_dpsh,
         total_sample_s=2 * plan.sample_s,
     )
-
-
-class StopSignals:
-    """SIGINT and SIGTERM become Interrupted in the main thread, so `finally` blocks run.
-
-    Inside `held()` (a fact going to the journal and to the state, which must not be split)
-    a signal waits for the block's end. Once the run is ending (`defer()`: the table told to
-    stop, the journal closed, the report written) a signal only notes itself: a second Ctrl-C
-    must not cut the partial report short.
-    """
-
-    def __init__(self) -> None:
-        self.deferred = False
-        self.pending: str | None = None
-        self._held = 0
-
-    def handler(self, signum: int, _frame: object) -> None:
-        self.pending = signal.Signals(signum).name
-        if not self.deferred and not self._held:
-            self._raise_pending()
-
-    def _raise_pending(self) -> None:
-        name, self.pending = self.pending, None
-        raise Interrupted(f"interrupted by {name}")
-
-    @contextlib.contextmanager
-    def held(self) -> Iterator[None]:
-        if threading.current_thread() is not threading.main_thread():
-            yield  # signals interrupt the main thread only
-            return
-        self._held += 1
-        try:
-            yield
-        finally:
-            self._held -= 1
-        if self.pending and not self._held and not self.deferred:
-            self._raise_pending()
-
-    def defer(self) -> None:
-        self.deferred = True
-
-
-@contextlib.contextmanager
-def stop_signals_raise() -> Iterator[StopSignals]:
-    """Install StopSignals' handler for SIGINT and SIGTERM (main thread only) while inside."""
-    signals = StopSignals()
-    if threading.current_thread() is not threading.main_thread():
-        yield signals
-        return
-    previous = {sig: signal.signal(sig, signals.handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield signals
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
-
-
-@contextlib.contextmanager
-def started_emulator(options: RunOptions, station: Station) -> Iterator[EmulatorHandle]:
-    """The in-process emulator for this station: its table map, latitude and north offset."""
-    from bench.emulator.runner import start_emulator
-
-    handle = start_emulator(
-        profiles=options.profiles or [FIXTURES / "units" / "good.toml"],
-        units=options.units,
-        time_scale=station.time_scale,
-        seed=options.seed,
-        north_offset_deg=station.table.north_offset_deg,
-        latitude_deg=station.latitude_deg,
-        table_map=station.table.map,
-    )
-    try:
-        yield handle
-    finally:
-        handle.stop()
-
-
-def pointed_at(station: Station, handle: EmulatorHandle) -> Station:
-    """The station with the emulated units' ptys and the emulated table's URL in place."""
-    data = station.model_dump(by_alias=True)
-    template = data["units"][0]
-    data["units"] = [
-        {**template, "slot": slot, "port": unit.port, "slot_offset_deg": unit.slot_offset_deg}
-        for slot, unit in enumerate(handle.units)
-    ]
-    data["table"]["url"] = handle.table_url
-    return Station.model_validate(data)
-
-
-@contextlib.contextmanager
-def emulator_for(options: RunOptions, station: Station) -> Iterator[Station]:
-    """With --emulate, the station points at the emulator: the one given in the options
-    (kept running, so a unit keeps what a previous session wrote to it) or a new one."""
-    if not options.emulate:
-        yield station
-    elif options.emulator is not None:
-        yield pointed_at(station, options.emulator)
-    else:
-        with started_emulator(options, station) as handle:
-            yield pointed_at(station, handle)
 
 
 def _report_header(

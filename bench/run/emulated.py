@@ -1,0 +1,61 @@
+"""`--emulate`: the in-process emulator, started for the station and pointed at by it."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from bench.config.station import Station
+
+if TYPE_CHECKING:
+    from bench.emulator.runner import EmulatorHandle
+    from bench.run.session import RunOptions
+
+FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
+
+
+@contextlib.contextmanager
+def started_emulator(options: RunOptions, station: Station) -> Iterator[EmulatorHandle]:
+    """The in-process emulator for this station: its table map, latitude and north offset."""
+    from bench.emulator.runner import start_emulator
+
+    handle = start_emulator(
+        profiles=options.profiles or [FIXTURES / "units" / "good.toml"],
+        units=options.units,
+        time_scale=station.time_scale,
+        seed=options.seed,
+        north_offset_deg=station.table.north_offset_deg,
+        latitude_deg=station.latitude_deg,
+        table_map=station.table.map,
+    )
+    try:
+        yield handle
+    finally:
+        handle.stop()
+
+
+def pointed_at(station: Station, handle: EmulatorHandle) -> Station:
+    """The station with the emulated units' ptys and the emulated table's URL in place."""
+    data = station.model_dump(by_alias=True)
+    template = data["units"][0]
+    data["units"] = [
+        {**template, "slot": slot, "port": unit.port, "slot_offset_deg": unit.slot_offset_deg}
+        for slot, unit in enumerate(handle.units)
+    ]
+    data["table"]["url"] = handle.table_url
+    return Station.model_validate(data)
+
+
+@contextlib.contextmanager
+def emulator_for(options: RunOptions, station: Station) -> Iterator[Station]:
+    """With --emulate, the station points at the emulator: the one given in the options
+    (kept running, so a unit keeps what a previous session wrote to it) or a new one."""
+    if not options.emulate:
+        yield station
+    elif options.emulator is not None:
+        yield pointed_at(station, options.emulator)
+    else:
+        with started_emulator(options, station) as handle:
+            yield pointed_at(station, handle)
