@@ -14,8 +14,6 @@ GET_RESULT), so a noisy line costs time, never the run.
 
 from __future__ import annotations
 
-import fcntl
-import os
 import struct
 import time
 import zlib
@@ -24,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
+from bench.drivers.port import PortOpener, fresh_capture_path
 from bench.errors import RunAborted
 from protocol import messages as m
 from protocol.capture import CaptureWriter
@@ -563,65 +562,6 @@ def _added(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
         key: _added(value, b[key]) if isinstance(value, dict) else value + b[key]
         for key, value in a.items()
     }
-
-
-class PortOpener:
-    """Opens one unit's port with an exclusive lock and the run's capture, again on demand.
-
-    The lock is the one pyserial's `exclusive=True` takes (flock): a second bench, or a
-    terminal program that locks, on the same port would steal replies; it gets "busy" instead.
-    """
-
-    def __init__(self, port: str, baudrate: int, *, slot: int, capture: CaptureWriter):
-        self.port = port
-        self.baudrate = baudrate
-        self.slot = slot
-        self.capture = capture
-        self._lock_fd: int | None = None
-
-    def __call__(self) -> Link:
-        self.release()
-        self._lock_fd = self._lock()
-        try:
-            return Link(self.port, self.baudrate, capture=self.capture)
-        except LinkError:
-            self.release()
-            raise
-
-    def _lock(self) -> int | None:
-        if "://" in self.port:
-            return None  # a network URL: nothing local to lock
-        try:
-            fd = os.open(self.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        except OSError as exc:
-            raise LinkError(f"cannot open {self.port}: {exc.strerror or exc}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise LinkError(
-                f"{self.port} is busy: another program holds it (exclusive lock)"
-            ) from None
-        return fd
-
-    def release(self) -> None:
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)
-            self._lock_fd = None
-
-    def close(self) -> None:
-        self.release()
-        self.capture.close()
-
-
-def fresh_capture_path(capture_dir: Path, slot: int) -> Path:
-    """capture-slotN.nbcap, or -2, -3... when a resumed run finds the earlier ones."""
-    path = capture_dir / f"capture-slot{slot}.nbcap"
-    number = 1
-    while path.exists():
-        number += 1
-        path = capture_dir / f"capture-slot{slot}-{number}.nbcap"
-    return path
 
 
 def open_unit(
