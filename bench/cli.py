@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Callable
 
@@ -45,6 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     except BenchError as exc:
         print(f"northbench {parsed.command}: {exc}", file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:
+        # The reader went away (`northbench decode FILE | head`): stop quietly, and keep
+        # Python from complaining again when it flushes stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:  # Ctrl-C outside a run's own handling (start-up, shut-down)
         print(f"northbench {parsed.command}: interrupted", file=sys.stderr)
         return RunAborted.exit_code
