@@ -14,8 +14,9 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, BinaryIO, Literal
+
+from protocol.closing import Closing
 
 Direction = Literal["tx", "rx"]  # from the host's point of view
 
@@ -57,7 +58,7 @@ class Capture:
         return None if elapsed is None else self.header["wall_time_s"] + elapsed
 
 
-class CaptureWriter:
+class CaptureWriter(Closing):
     """Appends records to a capture file; safe to call from the link's two threads at once.
 
     Each record is flushed as written, so a capture cut short by a crash keeps everything up to
@@ -91,17 +92,6 @@ class CaptureWriter:
     def close(self) -> None:
         with self._lock:
             self._file.close()
-
-    def __enter__(self) -> CaptureWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def read_capture(path: Path | str, raw_direction: Direction = "rx") -> Capture:

@@ -21,12 +21,12 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
-from types import TracebackType
 from typing import Any
 
 import serial
 
 from protocol.capture import CaptureWriter, Direction
+from protocol.closing import Closing
 from protocol.frame import (
     MAX_PAYLOAD,
     MIN_FRAME_SIZE,
@@ -152,7 +152,7 @@ BootIdCallback = Callable[[int | None, int], None]
 _Call = tuple[list[Any], list[Any], tuple[Any, ...]]
 
 
-class Link:
+class Link(Closing):
     """A host link to one north finder over any pyserial URL (a tty path, socket://, ...).
 
     Callbacks run, one at a time and in arrival order, on the link's dispatcher thread, so a
@@ -420,17 +420,6 @@ class Link:
                 self.url,
                 CLOSE_DRAIN_S,
             )
-
-    def __enter__(self) -> Link:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # The reader thread.
 

@@ -12,7 +12,6 @@ import csv
 import os
 from collections.abc import Mapping, Sequence
 from datetime import date, datetime
-from types import TracebackType
 from typing import Any, TextIO
 
 from bench.db.backend import Backend, ResultsDBError, connect_backend, describe_target
@@ -31,6 +30,7 @@ from bench.db.columns import (
 )
 from bench.db.schema import migrate
 from bench.errors import BadInput
+from protocol.closing import Closing
 
 RUN_KEYS = (
     "run_id",
@@ -114,22 +114,11 @@ def _filters(serial: str | None, since: date | None, serial_column: str) -> tupl
     return (" WHERE " + " AND ".join(conditions)) if conditions else "", params
 
 
-class ResultsDB:
+class ResultsDB(Closing):
     """An open results database at the current schema version. Use `open_results_db`."""
 
     def __init__(self, backend: Backend) -> None:
         self._backend = backend
-
-    def __enter__(self) -> ResultsDB:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         self._backend.close()

@@ -45,11 +45,12 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Literal, TypeVar
 
 import numpy as np
 import serial
+
+from protocol.closing import Closing
 
 Direction = Literal["to_bench", "to_unit"]
 DIRECTIONS: tuple[Direction, ...] = ("to_bench", "to_unit")
@@ -131,7 +132,7 @@ class _Lane:
         self.pending.clear()
 
 
-class SerialMitm:
+class SerialMitm(Closing):
     """Copies bytes between the unit's `device` and a pty the bench opens at `link_path`.
 
     `link_path` must not exist or be a symlink this class may replace. The bench's side is
@@ -211,17 +212,6 @@ class SerialMitm:
         self._device.close()
         os.close(self._wake_read)
         os.close(self._wake_write)
-
-    def __enter__(self) -> SerialMitm:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _call(self, function: Callable[[], T]) -> T:
         """Run `function` on the copying thread and return its result (or raise its error)."""
