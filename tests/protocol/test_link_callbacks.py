@@ -11,8 +11,8 @@ import threading
 import time
 
 import pytest
-from conftest import BOOT_ID, PtyUnit, until
 from icd_part_a import icd_frame
+from pty_unit import BOOT_ID, PtyUnit, until
 
 from protocol import messages as m
 from protocol.capture import CaptureWriter, Direction

@@ -9,8 +9,8 @@ import threading
 import time
 
 import pytest
-from conftest import BAUD, BOOT_ID, CANNED, PtyUnit, answer, until
 from icd_part_a import icd_frame
+from pty_unit import BAUD, BOOT_ID, CANNED, PtyUnit, answer, until
 
 from protocol import messages as m
 from protocol.capture import CaptureWriter, read_capture
