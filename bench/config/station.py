@@ -143,6 +143,8 @@ class UnitSlot(StrictModel):
     slot: int = Field(ge=0)
     slot_offset_deg: Heading = 0.0
     """The unit's turn about the platform's z axis on this slot."""
+    reconnect_port: SerialPort | None = None
+    """Where the unit's adapter may reappear after a disconnect, if not at `port`."""
 
 
 class Station(StrictModel):

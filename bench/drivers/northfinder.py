@@ -572,10 +572,12 @@ def open_unit(
     time_scale: float,
     capture_dir: Path,
     reconnect_s: float = RECONNECT_WINDOW_S,
+    reconnect_port: str | None = None,
 ) -> NorthFinder:
-    """Open the unit's link, locked, with a capture of every byte in `capture_dir`."""
+    """Open the unit's link, locked, with a capture of every byte in `capture_dir`; after a
+    loss the port is reopened at its path or at `reconnect_port`."""
     capture = CaptureWriter(fresh_capture_path(capture_dir, slot))
-    opener = PortOpener(port, baudrate, slot=slot, capture=capture)
+    opener = PortOpener(port, baudrate, slot=slot, capture=capture, alternate=reconnect_port)
     try:
         link = opener()
     except LinkError as exc:

@@ -19,8 +19,19 @@ class PortOpener:
     terminal program that locks, on the same port would steal replies; it gets "busy" instead.
     """
 
-    def __init__(self, port: str, baudrate: int, *, slot: int, capture: CaptureWriter):
+    def __init__(
+        self,
+        port: str,
+        baudrate: int,
+        *,
+        slot: int,
+        capture: CaptureWriter,
+        alternate: str | None = None,
+    ):
         self.port = port
+        # Where the adapter may come back instead (a udev name, another hub port): tried
+        # whenever the port itself cannot be opened.
+        self.alternate = alternate
         self.baudrate = baudrate
         self.slot = slot
         self.capture = capture
@@ -33,28 +44,35 @@ class PortOpener:
         with self._guard:
             if self._closed:
                 raise LinkError(f"{self.port}: closed by the bench")
-            self._release()
-            self._lock_fd = self._lock()
             try:
-                return Link(self.port, self.baudrate, capture=self.capture)
+                return self._open(self.port)
             except LinkError:
-                self._release()
-                raise
+                if self.alternate is None:
+                    raise
+                return self._open(self.alternate)
 
-    def _lock(self) -> int | None:
-        if "://" in self.port:
+    def _open(self, port: str) -> Link:
+        self._release()
+        self._lock_fd = self._lock(port)
+        try:
+            return Link(port, self.baudrate, capture=self.capture)
+        except LinkError:
+            self._release()
+            raise
+
+    @staticmethod
+    def _lock(port: str) -> int | None:
+        if "://" in port:
             return None  # a network URL: nothing local to lock
         try:
-            fd = os.open(self.port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as exc:
-            raise LinkError(f"cannot open {self.port}: {exc.strerror or exc}") from None
+            raise LinkError(f"cannot open {port}: {exc.strerror or exc}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
-            raise LinkError(
-                f"{self.port} is busy: another program holds it (exclusive lock)"
-            ) from None
+            raise LinkError(f"{port} is busy: another program holds it (exclusive lock)") from None
         return fd
 
     def _release(self) -> None:

@@ -213,6 +213,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                         time_scale=station.time_scale,
                         capture_dir=staging,
                         reconnect_s=options.reconnect_s,
+                        reconnect_port=unit.reconnect_port,
                     )
                 )
             if resume_state is None:
