@@ -92,7 +92,8 @@ def add_noise(raw: np.ndarray, gyro_sigma, accel_sigma, rng: np.random.Generator
 
 def crlb_deg(plan, latitude_deg, eta_deg, mu_deg, gyro_sigma, accel_sigma) -> tuple[float, float]:
     """Cramer-Rao bounds of (eta, mu) in degrees: inverse Fisher information of the RAW model
-    with unknowns (eta, mu, drift x/y, bias x/y), its Jacobian by central finite differences."""
+    with unknowns (eta, mu, drift x/y, bias x/y), its Jacobian by central finite differences.
+    Each sigma is one for both axes or an (x, y) pair."""
     az, pitch, roll = np.array(plan, dtype=float).T
     params = np.array([eta_deg, mu_deg, 0.0, 0.0, 0.0, 0.0])
 
@@ -115,7 +116,10 @@ def crlb_deg(plan, latitude_deg, eta_deg, mu_deg, gyro_sigma, accel_sigma) -> tu
         delta[i] = h
         columns.append((model(params + delta) - model(params - delta)) / (2 * h))
     jac = np.stack(columns, -1)
-    sigma = np.tile([gyro_sigma, gyro_sigma, accel_sigma, accel_sigma] * 2, len(az))
+    gyro, accel = (
+        np.broadcast_to(np.asarray(s, dtype=float), (2,)) for s in (gyro_sigma, accel_sigma)
+    )
+    sigma = np.tile(np.concatenate([gyro, accel] * 2), len(az))
     weighted = jac / sigma[:, None]
     covariance = np.linalg.inv(weighted.T @ weighted)
     return float(np.sqrt(covariance[0, 0])), float(np.sqrt(covariance[1, 1]))

@@ -37,9 +37,11 @@ def test_good_unit_passes_with_every_check(bench_run):
     orientations = [m for m in unit["measurements"] if m["step"] == "orientation"]
     assert len(orientations) >= 12
     for m in orientations:
-        # Each azimuth error lies within 5 predicted sigmas of the predicted mean, plus the
-        # spec's deterministic terms the good unit need not show.
-        assert abs(m["error"]["azimuth_deg"]) < 0.1
+        # Each azimuth error lies within 5 predicted sigmas of the predicted mean: the
+        # prediction comes from the model and the plan's unit spec, not from the unit's answer.
+        predicted = m["predicted"]
+        assert predicted["sigma_deg"] > 0
+        assert abs(m["error"]["azimuth_deg"] - predicted["mean_deg"]) <= 5 * predicted["sigma_deg"]
         # The unit computes in float32, the bench in float64: a tiny, non-zero difference.
         assert 0 <= m["error"]["firmware_arithmetic_deg"] < 1e-3
     # Time to first north: power-on to READY is 60 s, then 50 + 6 + 50 s and computing.

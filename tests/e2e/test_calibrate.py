@@ -2,7 +2,9 @@
 
 The bad-index profile over-rotates by a known eta with a known mu; the calibration run must
 find them within its own uncertainty, that uncertainty must be as small as the geometry
-allows (the Cramer-Rao bound), and the unit must pass acceptance once they are written.
+allows (the Cramer-Rao bound, computed here by the independent model of
+tests/calibration/calibration_truth.py), and the unit must pass acceptance once they are
+written.
 """
 
 from __future__ import annotations
@@ -12,7 +14,9 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from e2e_helpers import PLANS, UNITS
+from e2e_helpers import PLANS, STATIONS, UNITS
+
+from tests.calibration.calibration_truth import crlb_deg
 
 pytestmark = pytest.mark.e2e
 
@@ -20,6 +24,23 @@ pytestmark = pytest.mark.e2e
 def calibration_document(out: Path) -> dict:
     (path,) = out.glob("*/*/calibration.json")
     return json.loads(path.read_text())
+
+
+def independent_crlb_deg(document: dict, latitude_deg: float, truth: dict) -> tuple[float, float]:
+    """The bounds of (eta, mu) for the attitudes the run measured at (the table's read-back,
+    in calibration.json) and the noise it found on each RAW channel."""
+    attitudes = [
+        (o["azimuth_deg"], o["pitch_deg"], o["roll_deg"]) for o in document["orientations"]
+    ]
+    sigmas = document["channel_sigmas"]
+    return crlb_deg(
+        attitudes,
+        latitude_deg,
+        truth["eta_deg"],
+        truth["mu_deg"],
+        (sigmas["gx_dph"], sigmas["gy_dph"]),
+        (sigmas["ax_g"], sigmas["ay_g"]),
+    )
 
 
 def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_path):
@@ -36,8 +57,16 @@ def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_pat
     )
     document = calibration_document(tmp_path / "reports")
     assert abs(document["eta_deg"] - truth["eta_deg"]) < 3 * document["eta_sigma_deg"]
-    assert document["eta_sigma_deg"] <= 1.2 * document["eta_crlb_deg"]
     assert abs(document["mu_deg"] - truth["mu_deg"]) < 3 * document["mu_sigma_deg"]
+    # Every orientation of the plan was measured: the 8 tilted, then the grid's level headings.
+    plan = tomllib.loads((PLANS / "calibration.toml").read_text())
+    planned = len(plan["orientations"]) + len(plan["grid"]["headings_deg"])
+    assert len(document["orientations"]) == planned
+    latitude = tomllib.loads((STATIONS / "emulator.toml").read_text())["latitude_deg"]
+    eta_bound, mu_bound = independent_crlb_deg(document, latitude, truth)
+    # An unbiased estimate can be no surer than the bound, and should be no less sure.
+    assert eta_bound / 1.2 <= document["eta_sigma_deg"] <= 1.2 * eta_bound
+    assert mu_bound / 1.2 <= document["mu_sigma_deg"] <= 1.2 * mu_bound
     assert document["written"]["verified"] is True
     assert document["written"]["eta_deg"] == document["eta_deg"]
     # Before: the uncompensated eta/2 = 0.15 deg fails; after: the acceptance run passes.

@@ -7,7 +7,6 @@ bench's own store.
 
 from __future__ import annotations
 
-import shutil
 import sqlite3
 import subprocess
 import sys
@@ -21,9 +20,8 @@ from e2e_helpers import UNITS
 pytestmark = pytest.mark.e2e
 
 
-def rerun_cli() -> str | None:
-    beside_python = Path(sys.executable).with_name("rerun")
-    return str(beside_python) if beside_python.exists() else shutil.which("rerun")
+# rerun-sdk installs its CLI beside the interpreter: without it the recording goes unverified.
+RERUN_CLI = Path(sys.executable).with_name("rerun")
 
 
 def scalar_series(path: Path, entity: str) -> list[float]:
@@ -70,10 +68,11 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, dict, P
 def test_the_recording_verifies_and_holds_the_reports_errors(finished_run):
     _, report, run_dir = finished_run
     rrd = run_dir / "run.rrd"
-    cli = rerun_cli()
-    if cli is not None:
-        verified = subprocess.run([cli, "rrd", "verify", str(rrd)], capture_output=True, timeout=60)
-        assert verified.returncode == 0, verified.stderr.decode()
+    assert RERUN_CLI.is_file(), f"rerun-sdk's CLI is missing: {RERUN_CLI}"
+    verified = subprocess.run(
+        [str(RERUN_CLI), "rrd", "verify", str(rrd)], capture_output=True, timeout=60
+    )
+    assert verified.returncode == 0, verified.stderr.decode()
     from rerun.chunk import RrdReader
 
     (recording,) = RrdReader(rrd).recordings()

@@ -35,6 +35,15 @@ DIAL_LATITUDE_DEG = 40.0
 # Fast, but slow enough that the host's scheduling stays far below the unit's timings.
 FAST = 1000.0
 HEADINGS = ({"azimuth_deg": 0}, {"azimuth_deg": 120}, {"azimuth_deg": 240})
+# The limits of these plans, so that a good unit passes them. Its azimuth 1-sigma is about
+# 0.05 deg at 20 s per position (0.036 at 50 s), and over three to six orientations the RMS's
+# 90 % upper bound is 2.3 to 1.6 times the RMS, so the spec's 0.1 deg makes a good unit
+# `marginal` in about half the runs. With these a good unit is marginal or fails with a
+# probability below 1e-6 even at 0.055 deg and 3 orientations (the RMS then has to exceed
+# 0.18 deg; the mean's 0.2 is 6 sigma of a mean of 3, the largest error's 0.4 is 7 sigma),
+# while a result given to another orientation, or computed without the unit's calibration
+# (mu + eta/2 = -0.29 deg for the good unit), still fails.
+LIMITS = {"azimuth_rms_deg": 0.4, "azimuth_mean_deg": 0.2, "azimuth_max_abs_deg": 0.4}
 
 
 def toml_value(value: Any) -> str:
@@ -64,6 +73,7 @@ def write_plan(
     *,
     sample_s: float = 20,
     steps: Sequence[str] = ("power_on", "orientations"),
+    limits: Mapping[str, float] = LIMITS,
 ) -> Path:
     return write_toml(
         path,
@@ -76,6 +86,7 @@ def write_plan(
             "settle_s": 1,
             "steps": list(steps),
             "orientations": list(orientations),
+            "limits": dict(limits),
         },
     )
 
@@ -233,13 +244,25 @@ def the_report(out: Path) -> tuple[dict[str, Any], Path]:
     return report, paths[0].parent
 
 
+def assert_good_unit_passed(code: int, report: Mapping[str, Any]) -> None:
+    """A good unit on a plan whose limits it meets: exit 0, verdict pass, no check short of it."""
+    short = [
+        (c["name"], c["outcome"], c["value"])
+        for unit in report["units"]
+        for c in unit["checks"]
+        if c["outcome"] not in ("pass", "skipped")
+    ]
+    assert (code, report["verdict"], short) == (0, "pass", [])
+
+
 def orientation_indices(report: Mapping[str, Any], slot: int = 0) -> list[int]:
     unit = report["units"][slot]
     return [m["orientation_index"] for m in unit["measurements"] if m["step"] == "orientation"]
 
 
-def decoded_capture(path: Path) -> list[tuple[float, str, Frame]]:
-    """Every frame in a capture, each with its arrival time and direction, in time order."""
+def capture_decoders(path: Path) -> tuple[list[tuple[float, str, Frame]], dict[str, FrameDecoder]]:
+    """Every frame in a capture, each with its arrival time and direction, in time order; and
+    the decoder of each direction, whose counters tell what failed to decode."""
     capture = read_capture(path)
     decoders = {"tx": FrameDecoder(), "rx": FrameDecoder()}
     frames: list[tuple[float, str, Frame]] = []
@@ -247,7 +270,11 @@ def decoded_capture(path: Path) -> list[tuple[float, str, Frame]]:
         assert record.t is not None
         for frame in decoders[record.direction].feed(record.data, record.t):
             frames.append((record.t, record.direction, frame))
-    return frames
+    return frames, decoders
+
+
+def decoded_capture(path: Path) -> list[tuple[float, str, Frame]]:
+    return capture_decoders(path)[0]
 
 
 class Background:

@@ -20,6 +20,7 @@ from bench.config.table_map import Mode, StatusBit
 from tests.reliability.bench_setup import (
     DEFAULT_TABLE_MAP,
     FAST,
+    assert_good_unit_passed,
     bench_args,
     emulator,
     journal_entries,
@@ -57,11 +58,12 @@ def assert_partial(stderr: str, out: Path, signame: str) -> tuple[dict[str, Any]
 def assert_resumed(
     partial: dict[str, Any], run_dir: Path, out: Path, code: int, stderr: str
 ) -> dict[str, Any]:
-    """The resumed run completed the same report without measuring anything twice."""
-    assert code in (0, 1), stderr
+    """The resumed run completed the same report without measuring anything twice, and the
+    good unit passed it."""
     report, resumed_dir = the_report(out)
     assert resumed_dir == run_dir
-    assert report["run_id"] == partial["run_id"] and report["complete"]
+    assert report["run_id"] == partial["run_id"] and report["complete"], stderr
+    assert_good_unit_passed(code, report)
     assert sorted(orientation_indices(report)) == list(range(len(FOUR_HEADINGS)))
     before = partial["units"][0]["measurements"]
     assert report["units"][0]["measurements"][: len(before)] == before

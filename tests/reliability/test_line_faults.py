@@ -1,12 +1,15 @@
 """A long cable and a loose connector: bit errors on what the unit sends, bytes lost on what
 it receives, delays. The truth is the same run on a clean line: the emulator draws each
 result's noise from its seed and result id alone, so a bench that loses nothing and repeats
-nothing measures exactly the same numbers; the man-in-the-middle counts what it broke.
+nothing measures exactly the same numbers; the man-in-the-middle counts what it broke, and
+the capture, decoded afresh, shows what reached the bench and what the bench sent again.
 """
 
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Mapping
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -14,8 +17,11 @@ import pytest
 
 from bench.emulator.mitm import LaneCounters, LineFaults, SerialMitm
 from tests.reliability.bench_setup import (
+    LIMITS,
     STATION_LATITUDE_DEG,
+    assert_good_unit_passed,
     bench_args,
+    capture_decoders,
     emulator,
     run_in_process,
     the_report,
@@ -51,9 +57,21 @@ def same_until_a_repeat(report: dict[str, Any], clean: dict[str, Any]) -> int:
     return equal
 
 
-def decoder_failures(report: dict[str, Any]) -> int:
-    decoder = report["units"][0]["link"]["decoder"]
+def failures(decoder: Mapping[str, int]) -> int:
     return decoder["header_crc_errors"] + decoder["payload_crc_errors"] + decoder["invalid_headers"]
+
+
+def decoder_failures(report: dict[str, Any]) -> int:
+    return failures(report["units"][0]["link"]["decoder"])
+
+
+def line_as_captured(run_dir: Path) -> tuple[int, int]:
+    """What the capture's raw bytes show, decoded afresh: the unit's frames that fail their
+    checks, and the commands the bench sent again (A.2: the identical frame, same SEQ)."""
+    frames, decoders = capture_decoders(run_dir / "capture-slot0.nbcap")
+    sent = [frame for _, direction, frame in frames if direction == "tx"]
+    again = sum(frame in sent[:i] for i, frame in enumerate(sent))
+    return failures(asdict(decoders["rx"].counters)), again
 
 
 def run_bench(
@@ -62,10 +80,10 @@ def run_bench(
     profile: Path,
     to_bench: LineFaults | None = None,
     to_unit: LineFaults | None = None,
-) -> tuple[dict[str, Any], dict[str, LaneCounters]]:
+) -> tuple[int, dict[str, Any], Path, dict[str, LaneCounters]]:
     """The bench on an emulated unit that boots when the bench powers it (so result ids do
     not depend on how long the start took), through the man-in-the-middle if faults are
-    given. The report and the MITM's counters."""
+    given. The exit code, the report, its folder and the MITM's counters."""
     with contextlib.ExitStack() as stack:
         handle = stack.enter_context(emulator([profile], seed=SEED, power_on=False))
         port = handle.units[0].port
@@ -81,11 +99,11 @@ def run_bench(
             )
             port = str(mitm.path)
         station = write_station(tmp_path / "station.toml", handle.table_url, [port])
-        _, stderr = run_in_process(bench_args(plan, tmp_path / "out", "--station", str(station)))
+        code, stderr = run_in_process(bench_args(plan, tmp_path / "out", "--station", str(station)))
         counters = {} if mitm is None else {d: mitm.counters(d) for d in ("to_bench", "to_unit")}
-    report, _ = the_report(tmp_path / "out")
+    report, run_dir = the_report(tmp_path / "out")
     assert report["complete"], stderr
-    return report, counters
+    return code, report, run_dir, counters
 
 
 @pytest.fixture(scope="module")
@@ -99,28 +117,40 @@ def plan(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def clean(plan: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """The reference: the same unit, seed and plan on a perfect line."""
     folder = tmp_path_factory.mktemp("clean")
-    report, _ = run_bench(folder, plan, write_profile(folder / "clean.toml"))
+    code, report, run_dir, _ = run_bench(folder, plan, write_profile(folder / "clean.toml"))
+    assert_good_unit_passed(code, report)
+    # Nothing fails to decode; what is sent again (to the unit not yet powered) is counted.
+    assert line_as_captured(run_dir) == (0, report["units"][0]["link"]["retransmissions"])
     return report
 
 
 def test_a_noisy_line_at_the_specified_rates_changes_no_result(plan, clean, tmp_path):
     """Bit error rate 1e-4 on the unit's output, 1e-3 byte loss on its input (the profile's
-    own line faults): the clean run's results, checks and verdict."""
+    own line faults): the clean run's results, checks and verdict, and counters that show
+    what the line did."""
     profile = write_profile(
         tmp_path / "noisy.toml", faults={"tx_bit_error_rate": 1e-4, "rx_drop_rate": 1e-3}
     )
-    report, _ = run_bench(tmp_path, plan, profile)
+    code, report, run_dir, _ = run_bench(tmp_path, plan, profile)
     assert same_until_a_repeat(report, clean) >= 1
     unit, reference = report["units"][0], clean["units"][0]
-    if all(m["attempts"] == 1 for m in unit["measurements"]):
-        assert report["verdict"] == clean["verdict"]
-        assert [c["outcome"] for c in unit["checks"]] == [c["outcome"] for c in reference["checks"]]
+    assert_good_unit_passed(code, report)
+    outcomes = [(c["name"], c["outcome"]) for c in unit["checks"]]
+    assert outcomes == [(c["name"], c["outcome"]) for c in reference["checks"]]
     assert all(m["measured"]["latitude_deg"] == STATION_LATITUDE_DEG for m in unit["measurements"])
+    # The line was hit in every run: the unit's bit errors, drawn from SEED byte by byte, fall
+    # within the first half of the 6 kB it sends, so frames fail their CRCs, replies among them.
+    failed, sent_again = line_as_captured(run_dir)
+    assert failed > 0 and sent_again > reference["link"]["retransmissions"]
+    assert decoder_failures(report) == failed
+    assert unit["link"]["retransmissions"] == sent_again
 
 
 def test_the_counters_show_every_error_the_line_made(plan, clean, tmp_path):
-    """Rates at which hits are all but certain in this much traffic (kilobytes each way)."""
-    report, mitm = run_bench(
+    """Rates at which both directions are hit in every run: the MITM draws its faults byte by
+    byte from its seed, and with seed 0 it drops the bench's 117th and 552nd bytes and
+    corrupts the unit's from the 223rd on, well within what every run sends."""
+    code, report, run_dir, mitm = run_bench(
         tmp_path,
         plan,
         write_profile(tmp_path / "unit.toml"),
@@ -128,14 +158,15 @@ def test_the_counters_show_every_error_the_line_made(plan, clean, tmp_path):
         LineFaults(drop_rate=5e-3),
     )
     same_until_a_repeat(report, clean)
+    assert_good_unit_passed(code, report)
     corrupted, dropped = mitm["to_bench"].bytes_corrupted, mitm["to_unit"].bytes_dropped
-    assert corrupted + dropped > 0
+    assert corrupted > 0 and dropped > 0
     link = report["units"][0]["link"]
     # Every byte on this line belongs to a frame: a corrupted one fails that frame's checks.
-    assert (decoder_failures(report) > 0) == (corrupted > 0)
+    failed, sent_again = line_as_captured(run_dir)
+    assert decoder_failures(report) == failed > 0
     # A command that lost a byte is never answered: the bench had to send it again.
-    if dropped:
-        assert link["retransmissions"] > 0
+    assert link["retransmissions"] == sent_again > clean["units"][0]["link"]["retransmissions"]
 
 
 def test_a_long_slow_cable_is_waited_for(clean, tmp_path):
@@ -144,10 +175,16 @@ def test_a_long_slow_cable_is_waited_for(clean, tmp_path):
     arrive; one is taken, the other matches nothing (as does RESET's late reply, which the
     bench stops waiting for: the HELLO is its answer)."""
     steps = ["power_on", "orientations"]
-    plan = write_plan(tmp_path / "one.toml", [{"azimuth_deg": 0}], steps=steps)
+    # One orientation: the RMS's 90 % upper bound is 8 times its one error (chi-square with
+    # one degree of freedom), so the RMS limit is 8 times that of the longer plans.
+    limits = {**LIMITS, "azimuth_rms_deg": 8 * LIMITS["azimuth_rms_deg"]}
+    plan = write_plan(tmp_path / "one.toml", [{"azimuth_deg": 0}], steps=steps, limits=limits)
     late = LineFaults(delay_s=0.25, jitter_s=0.1)
-    report, _ = run_bench(tmp_path, plan, write_profile(tmp_path / "unit.toml"), late, late)
+    code, report, _, _ = run_bench(
+        tmp_path, plan, write_profile(tmp_path / "unit.toml"), late, late
+    )
     assert results(report) == results(clean)[:1]
+    assert_good_unit_passed(code, report)
     link = report["units"][0]["link"]
     assert decoder_failures(report) == 0
     assert link["retransmissions"] > 0

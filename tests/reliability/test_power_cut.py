@@ -16,6 +16,7 @@ import pytest
 from protocol.messages import MsgId, ResultEvent, ResultFlags, decode_message
 from tests.reliability.bench_setup import (
     FAST,
+    assert_good_unit_passed,
     bench_args,
     decoded_capture,
     journal_entries,
@@ -84,9 +85,9 @@ def test_sigkill_loses_no_completed_measurement_and_resume_finishes_the_run(tmp_
     assert journaled_measurements(run_dir)[: len(journaled)] == journaled_measurements(run_dir)
 
     code, stderr = run_child(resume, tmp_path)
-    assert code in (0, 1), stderr
     report, resumed_dir = the_report(out)
-    assert resumed_dir == run_dir and report["complete"]
+    assert resumed_dir == run_dir and report["complete"], stderr
+    assert_good_unit_passed(code, report)
     assert sorted(orientation_indices(report)) == list(range(len(FIVE_HEADINGS)))
     kept = report["units"][0]["measurements"][: len(journaled)]
     assert [m["result_id"] for m in kept] == journaled

@@ -7,11 +7,14 @@ latitude sent again shows the dial's value; and the plan says how many measureme
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from protocol.messages import Hello, decode_message
 from tests.reliability.bench_setup import (
     STATION_LATITUDE_DEG,
+    assert_good_unit_passed,
     bench_args,
     decoded_capture,
     emulator,
@@ -26,15 +29,37 @@ from tests.reliability.bench_setup import (
 pytestmark = pytest.mark.e2e
 
 SIX_HEADINGS = [{"azimuth_deg": a} for a in (0, 60, 120, 180, 240, 300)]
-# Commands answered between reboots: more than a recovery and a measurement take (about 20),
-# fewer than the whole run sends (about 32), so the unit reboots in the middle of the run.
-REBOOT_AFTER_COMMANDS = 30
+
+
+def commands_in_one_boot(tmp_path: Path, plan: Path) -> int:
+    """The commands a unit that never reboots receives in a run of `plan` after the bench's
+    RESET: in the capture, from the HELLO that followed the RESET to the end."""
+    out = tmp_path / "steady"
+    with emulator([write_profile(tmp_path / "steady.toml")], power_on=False) as handle:
+        station = write_station(
+            tmp_path / "steady-station.toml", handle.table_url, handle.unit_ports
+        )
+        code, _ = run_in_process(bench_args(plan, out, "--station", str(station)))
+    report, run_dir = the_report(out)
+    assert_good_unit_passed(code, report)
+    frames = decoded_capture(run_dir / "capture-slot0.nbcap")
+    hellos = [
+        i
+        for i, (_, way, frame) in enumerate(frames)
+        if way == "rx" and frame.msg_id == Hello.MSG_ID
+    ]
+    return sum(way == "tx" and frame.is_command for _, way, frame in frames[hellos[-1] :])
 
 
 def test_a_reboot_mid_run_is_noticed_recovered_from_and_reported(tmp_path):
     plan = write_plan(tmp_path / "six.toml", SIX_HEADINGS)
+    whole_run = commands_in_one_boot(tmp_path, plan)
+    # The unit reboots about every half run: in the middle of the run, and each boot still
+    # leaves room for a recovery and a whole measurement (each about a sixth of the run).
+    reboot_after = whole_run // 2
+    assert 2 * whole_run / len(SIX_HEADINGS) < reboot_after < whole_run
     profile = write_profile(
-        tmp_path / "brown-out.toml", faults={"reboot_after_commands": REBOOT_AFTER_COMMANDS}
+        tmp_path / "brown-out.toml", faults={"reboot_after_commands": reboot_after}
     )
     with emulator([profile], power_on=False) as handle:
         station = write_station(tmp_path / "station.toml", handle.table_url, [handle.unit_ports[0]])
@@ -43,7 +68,8 @@ def test_a_reboot_mid_run_is_noticed_recovered_from_and_reported(tmp_path):
         last_boot_id = handle.units[0].boot_id
     report, run_dir = the_report(tmp_path / "out")
     assert report["complete"], stderr
-    assert code in (0, 1)
+    print(f"\n{whole_run} commands in a whole run; rebooting after {reboot_after}: {boots} boots")
+    assert_good_unit_passed(code, report)
     unit = report["units"][0]
 
     # Every orientation measured exactly once; the interrupted one was repeated.

@@ -18,6 +18,7 @@ from tests.reliability.bench_setup import (
     HEADINGS,
     STATION_LATITUDE_DEG,
     Background,
+    assert_good_unit_passed,
     bench_args,
     decoded_capture,
     emulator,
@@ -76,7 +77,7 @@ def test_an_adapter_back_within_the_window_costs_one_repeated_measurement(tmp_pa
     assert replugged is not None
     report, run_dir = the_report(tmp_path / "out")
     assert report["complete"], stderr
-    assert code in (0, 1)
+    assert_good_unit_passed(code, report)
     unit = report["units"][0]
     assert sorted(orientation_indices(report)) == list(range(len(HEADINGS)))
     assert {m["measured"]["latitude_deg"] for m in unit["measurements"]} == {STATION_LATITUDE_DEG}
@@ -143,14 +144,18 @@ def test_a_loose_connector_silent_for_seconds_costs_one_repeated_measurement(tmp
         station = write_station(tmp_path / "station.toml", handle.table_url, [str(mitm.path)])
         helper = Background(loosen)
         args = ("--station", str(station), "--reconnect-s", str(RECONNECT_WINDOW_S))
-        _, stderr = run_in_process(bench_args(plan, out, *args))
+        code, stderr = run_in_process(bench_args(plan, out, *args))
         helper.join()
+        dropped_to_unit = mitm.counters("to_unit").bytes_dropped
     report, _ = the_report(out)
     assert report["complete"], stderr
+    assert_good_unit_passed(code, report)
     assert sorted(orientation_indices(report)) == list(range(len(HEADINGS)))
     unit = report["units"][0]
     assert {m["measured"]["latitude_deg"] for m in unit["measurements"]} == {STATION_LATITUDE_DEG}
     link = next(e for e in unit["events"] if e["kind"] == "link")
     assert "no reply" in link["detail"] and 0 < link["downtime_s"] < SILENT_S
     assert any(m["attempts"] == 2 for m in unit["measurements"])
-    assert unit["link"]["retransmissions"] > 0
+    # The line swallowed commands (the MITM's count): unanswered, timed out and sent again.
+    assert dropped_to_unit > 0
+    assert unit["link"]["timeouts"] > 0 and unit["link"]["retransmissions"] > 0
