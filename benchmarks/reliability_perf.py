@@ -83,7 +83,7 @@ def usb_replug(tmp: Path) -> dict[str, float]:
     received = [t for t, way, _ in decoded_capture(run_dir / "capture-slot0.nbcap") if way == "rx"]
     return {
         "port_back_s": min(t for t in received if t >= replugged[0]) - replugged[0],
-        "recovery_s": event(report, "recovered")["recovery_s"],
+        "recovery_s": event(report, "recovered")["recovery_wall_s"],
     }
 
 
@@ -94,7 +94,7 @@ def unit_reboot(tmp: Path) -> dict[str, float]:
         station = write_station(tmp / "station.toml", handle.table_url, handle.unit_ports)
         run_in_process(bench_args(plan, tmp / "out", "--station", str(station)))
     report, _ = the_report(tmp / "out")
-    return {"recovery_s": event(report, "recovered")["recovery_s"]}
+    return {"recovery_s": event(report, "recovered")["recovery_wall_s"]}
 
 
 def noisy_line(tmp: Path) -> dict[str, float]:

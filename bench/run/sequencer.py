@@ -388,7 +388,7 @@ class Sequencer:
                         "recovered",
                         f"unit back {recovery_s:.2f} s after the loss; {what} repeated",
                         "warn",
-                        recovery_s=round(recovery_s, 3),
+                        recovery_wall_s=round(recovery_s, 3),
                     )
                 return operation(), attempt
             except OperationLost as lost:
@@ -408,7 +408,7 @@ class Sequencer:
             self.unit_event(slot, "reboot", detail, "warn")
         elif isinstance(lost, PortReopened):
             detail = f"{lost} during {what}"
-            self.unit_event(slot, "link", detail, "warn", downtime_s=round(lost.downtime_s, 3))
+            self.unit_event(slot, "link", detail, "warn", downtime_wall_s=round(lost.downtime_s, 3))
         else:
             self.unit_event(slot, "lost", f"{lost} during {what}", "warn")
 

@@ -94,4 +94,4 @@ def test_a_reboot_mid_run_is_noticed_recovered_from_and_reported(tmp_path):
     reboots = [e for e in unit["events"] if e["kind"] == "reboot"]
     for reboot, boot_id in zip(reboots, unit["boot_ids"][1:], strict=True):
         assert f"{boot_id:#010x}" in reboot["detail"]
-    assert all(e["recovery_s"] >= 0 for e in unit["events"] if e["kind"] == "recovered")
+    assert all(e["recovery_wall_s"] >= 0 for e in unit["events"] if e["kind"] == "recovered")

@@ -84,8 +84,8 @@ def test_an_adapter_back_within_the_window_costs_one_repeated_measurement(tmp_pa
     # Re-identified: the serial is the unit's, and the report says what happened.
     link = next(e for e in unit["events"] if e["kind"] == "link")
     recovered = next(e for e in unit["events"] if e["kind"] == "recovered")
-    assert 0 <= link["downtime_s"] <= UNPLUGGED_S + 0.5
-    assert link["downtime_s"] <= recovered["recovery_s"] < RECONNECT_WINDOW_S
+    assert 0 <= link["downtime_wall_s"] <= UNPLUGGED_S + 0.5
+    assert link["downtime_wall_s"] <= recovered["recovery_wall_s"] < RECONNECT_WINDOW_S
     # Nothing crossed while unplugged; the first reply after the replug came promptly.
     frames = decoded_capture(run_dir / "capture-slot0.nbcap")
     received = [t for t, direction, _ in frames if direction == "rx"]
@@ -100,7 +100,7 @@ def test_an_adapter_back_within_the_window_costs_one_repeated_measurement(tmp_pa
     assert unit["link"]["bytes_rx"] == captured
     print(
         f"\nreconnect: port back {back:.3f} s after the replug, unit recovered "
-        f"{recovered['recovery_s']:.3f} s after the loss was noticed"
+        f"{recovered['recovery_wall_s']:.3f} s after the loss was noticed"
     )
     assert back < 1.0
 
@@ -154,7 +154,7 @@ def test_a_loose_connector_silent_for_seconds_costs_one_repeated_measurement(tmp
     unit = report["units"][0]
     assert {m["measured"]["latitude_deg"] for m in unit["measurements"]} == {STATION_LATITUDE_DEG}
     link = next(e for e in unit["events"] if e["kind"] == "link")
-    assert "no reply" in link["detail"] and 0 < link["downtime_s"] < SILENT_S
+    assert "no reply" in link["detail"] and 0 < link["downtime_wall_s"] < SILENT_S
     assert any(m["attempts"] == 2 for m in unit["measurements"])
     # The line swallowed commands (the MITM's count): unanswered, timed out and sent again.
     assert dropped_to_unit > 0
