@@ -13,10 +13,10 @@ while unplugged is lost.
 The unit's side is any device path pyserial opens: an emulated unit's pty, or a real unit on
 its USB adapter. For a firmware developer, against a real unit:
 
-    northbench mitm /dev/ttyUSB0 ./nf0 --to-bench-ber 1e-4 --to-unit-drop 1e-3
-    northbench run plan.toml --station lab.toml --instrument ./nf0
+    northbench mitm /dev/ttyUSB0 "$PWD/nf0" --to-bench-ber 1e-4 --to-unit-drop 1e-3
+    northbench run plan.toml --station lab.toml --instrument "$PWD/nf0"
     kill -USR1 <pid>    # unplug the bench's side
-    kill -USR2 <pid>    # plug it back in (a new pty behind the same ./nf0)
+    kill -USR2 <pid>    # plug it back in (a new pty behind the same path)
 
 In a test, against the emulator:
 
