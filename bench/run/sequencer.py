@@ -27,6 +27,7 @@ from bench.drivers.northfinder import (
     NorthFinder,
     OperationLost,
     PortReopened,
+    UnitLost,
     UnitRebooted,
 )
 from bench.drivers.ratetable import RateTable, TableError
@@ -45,6 +46,8 @@ T = TypeVar("T")
 # A unit that reboots, or whose port goes away, in the middle of a measurement or its power-on
 # gets this many tries at it.
 MEASUREMENT_ATTEMPTS = 3
+# Instrument seconds a unit stays unpowered when the bench cycles its power.
+POWER_OFF_PAUSE_S = 2.0
 # The tilt alarm needs a flag, not an azimuth: the shortest sample MEASURE takes is enough.
 TILT_ALARM_SAMPLE_S = 1.0
 
@@ -180,7 +183,24 @@ class Sequencer:
             self.move(first)
         if self.power_control:
             self.table.set_unit_power(True)
-        self.each_unit(self._power_on_unit)
+        try:
+            self.each_unit(self._power_on_unit)
+        except UnitLost as silent:
+            if not self.power_control:
+                raise
+            # A unit that powered itself off (30 idle minutes, A.5) answers nothing until
+            # its power is cycled; every unit is being reset here, so the shared coil may go.
+            self.cycle_unit_power(str(silent))
+            self.each_unit(
+                self._power_on_unit, [s for s in self.sessions if not self.powered_on(s)]
+            )
+
+    def cycle_unit_power(self, why: str) -> None:
+        """Off, a pause the units' supplies need, on: a real power-up with a new BOOT_ID."""
+        self.timeline(f"unit power cycled through the table's coil: {why}")
+        self.table.set_unit_power(False)
+        time.sleep(POWER_OFF_PAUSE_S / self.time_scale)
+        self.table.set_unit_power(True)
 
     def _power_on_unit(self, session: UnitSession) -> None:
         slot = session.slot
