@@ -13,7 +13,6 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import TracebackType
 from urllib.parse import parse_qs, urlsplit
 
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
@@ -35,6 +34,7 @@ from bench.config.table_map import (
     wrap_azimuth,
 )
 from bench.errors import BadInput, RunAborted
+from protocol.closing import Closing
 
 __all__ = ["RateTable", "TableAttitude", "TableError", "TableStatus"]
 
@@ -101,7 +101,7 @@ def _runs(fields: dict[str, Register]) -> list[list[tuple[str, Register]]]:
     return runs
 
 
-class RateTable:
+class RateTable(Closing):
     """A rate table at `url`: `tcp://host:port` or `rtu:///dev/ttyX?baudrate=N`."""
 
     def __init__(
@@ -158,16 +158,9 @@ class RateTable:
         self._client.close()
 
     def __enter__(self) -> RateTable:
+        """`with RateTable(...) as table:` connects on the way in (and closes on the way out)."""
         self.connect()
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def has_axis(self, name: str) -> bool:
         return self._map.has_axis(name)
