@@ -7,13 +7,17 @@ was measured, and `northbench run --resume` rebuilds the run from it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-from collections.abc import Iterator, Mapping
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.run.state import RunState
 
 JOURNAL_NAME = "journal.jsonl"
 
@@ -49,3 +53,28 @@ def read_journal(run_dir: Path) -> Iterator[Mapping[str, Any]]:
             if number == len(lines) and not line.endswith("\n"):
                 return
             raise BadInput(f"{path}: line {number}: not a journal entry") from None
+
+
+class JournaledState:
+    """The run's state, changed only by facts that reach the journal first.
+
+    Every writer of the run (the session, the sequencer, the unit threads) records through
+    `record`: the lock keeps the threads' lines whole and in the order the state saw them, and
+    `hold` (the signal handler's) keeps a signal from splitting a line from its state change.
+    """
+
+    def __init__(
+        self,
+        journal: Journal,
+        state: RunState,
+        hold: Callable[[], AbstractContextManager[None]] = contextlib.nullcontext,
+    ):
+        self.journal = journal
+        self.state = state
+        self._hold = hold
+        self._lock = threading.Lock()
+
+    def record(self, kind: str, **fields: Any) -> None:
+        with self._lock, self._hold():
+            self.journal.append(kind, **fields)
+            self.state.apply({"kind": kind, **fields})

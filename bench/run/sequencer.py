@@ -9,13 +9,10 @@ every orientation: the table moves only when every unit has stored its result.
 from __future__ import annotations
 
 import concurrent.futures
-import contextlib
 import datetime as dt
-import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -34,10 +31,10 @@ from bench.drivers.ratetable import RateTable, TableError
 from bench.errors import RunAborted
 from bench.run import evaluate
 from bench.run.checks import verdict
-from bench.run.journal import Journal
+from bench.run.journal import JournaledState
 from bench.run.observer import RunObserver
 from bench.run.orientation_order import travel_order
-from bench.run.state import RunState, UnitState
+from bench.run.state import UnitState
 from bench.run.verdict import unit_checks, unit_statistics
 from protocol.messages import message_fields
 
@@ -81,7 +78,7 @@ class Orientation:
 
 
 class Sequencer:
-    """Runs a plan on a table with one or more units; state lives in `state` and the journal."""
+    """Runs a plan on a table with one or more units; every fact goes through `facts`."""
 
     def __init__(
         self,
@@ -89,30 +86,24 @@ class Sequencer:
         plan: Any,
         table: RateTable,
         sessions: Sequence[UnitSession],
-        journal: Journal,
-        state: RunState,
+        facts: JournaledState,
         observer: RunObserver,
         spec: model.UnitSpec,
         latitude_deg: float,
         time_scale: float,
         power_control: bool,
-        on_progress: Callable[[str], None] = lambda _: None,
-        atomic: Callable[[], AbstractContextManager[None]] = contextlib.nullcontext,
     ):
         self.plan = plan
         self.table = table
         self.sessions = list(sessions)
-        self.journal = journal
-        self.state = state
+        # Durable first, then in memory: the journal is the truth a resume rebuilds from.
+        self.record = facts.record
+        self.state = facts.state
         self.observer = observer
         self.spec = spec
         self.latitude_deg = latitude_deg
         self.time_scale = time_scale
         self.power_control = power_control
-        self.on_progress = on_progress
-        # Around each record: the journal line and the state change happen both or neither.
-        self.atomic = atomic
-        self._record_lock = threading.Lock()
         self._t0 = time.monotonic()
         self._pool = ThreadPoolExecutor(max_workers=max(1, len(self.sessions)))
 
@@ -120,13 +111,6 @@ class Sequencer:
 
     def elapsed(self) -> float:
         return time.monotonic() - self._t0
-
-    def record(self, kind: str, **fields: Any) -> None:
-        """Durable first, then in memory: the journal is the truth a resume rebuilds from."""
-        # The lock keeps the unit threads' lines whole and in the order the state saw them.
-        with self._record_lock, self.atomic():
-            self.journal.append(kind, **fields)
-            self.state.apply({"kind": kind, **fields})
 
     def timeline(self, what: str, slot: int | None = None) -> None:
         self.record(
@@ -171,7 +155,6 @@ class Sequencer:
     def run(self) -> None:
         steps = list(self.plan.steps)
         for step in steps:
-            self.on_progress(step)
             self.timeline(f"step {step}")
             getattr(self, f"step_{step}")()
 

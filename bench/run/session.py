@@ -24,14 +24,14 @@ from bench import __version__, model
 from bench.config.loader import load_toml
 from bench.config.plan import Plan, load_plan
 from bench.config.station import Station, load_station, with_overrides
-from bench.config.table_map import load_table_map
+from bench.config.table_map import TableMap, load_table_map
 from bench.drivers.northfinder import RECONNECT_WINDOW_S, NorthFinder, open_unit
 from bench.drivers.ratetable import RateTable
 from bench.errors import BadInput, BenchError, RunAborted
 from bench.run import evaluate
 from bench.run.checks import run_verdict
 from bench.run.emulated import emulator_for
-from bench.run.journal import Journal, read_journal
+from bench.run.journal import Journal, JournaledState, read_journal
 from bench.run.observer import ObserverGroup, RunObserver
 from bench.run.outputs import build_observers, write_outputs
 from bench.run.preflight import check_plan_fits_table
@@ -103,9 +103,13 @@ def unit_spec(plan: Plan) -> model.UnitSpec:
 
 
 def _report_header(
-    run_id: str, command: str, station: Station, plan: Plan, options: RunOptions
+    run_id: str,
+    command: str,
+    station: Station,
+    table_map: TableMap,
+    plan: Plan,
+    options: RunOptions,
 ) -> dict[str, Any]:
-    table_map = load_table_map(station.table.map)
     return {
         "run_id": run_id,
         "command": command,
@@ -176,13 +180,14 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     station = resolved_station(options)
     if resume_state is not None and resume_state.header["plan"]["sha256"] != plan.sha256:
         raise BadInput(f"{options.plan_path}: plan changed since the run started (sha256)")
-    check_plan_fits_table(plan, options.plan_path, load_table_map(station.table.map))
+    # The emulator, if any, stands on the same map: it is read once, for both.
+    table_map = load_table_map(station.table.map)
+    check_plan_fits_table(plan, options.plan_path, table_map)
 
     with stop_signals_raise() as signals, emulator_for(options, station) as station:
         run_id = resume_state.header["run_id"] if resume_state else new_run_id()
         staging = options.resume or options.out_dir / STAGING / run_id
         _make_run_dir(staging)
-        table_map = load_table_map(station.table.map)
         table = RateTable(
             station.table.url,
             table_map,
@@ -191,16 +196,13 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
         )
         journal = Journal(staging)
         state = resume_state or RunState()
+        facts = JournaledState(journal, state, hold=signals.held)
+        record = facts.record
         drivers: list[NorthFinder] = []
         observer: RunObserver = RunObserver()
         sequencer: Sequencer | None = None
         run_dir = staging
         failure: BaseException | None = None
-
-        def record(kind: str, **fields: Any) -> None:
-            with signals.held():
-                journal.append(kind, **fields)
-                state.apply({"kind": kind, **fields})
 
         try:
             table.connect()
@@ -221,7 +223,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 shutil.copyfile(options.plan_path, staging / "plan.toml")
                 shutil.copyfile(options.station_path, staging / "station.toml")
                 shutil.copyfile(station.table.map, staging / TABLE_MAP_COPY)
-                header = _report_header(run_id, command, station, plan, options)
+                header = _report_header(run_id, command, station, table_map, plan, options)
                 record(
                     "header",
                     header=header,
@@ -251,14 +253,12 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 plan=plan,
                 table=table,
                 sessions=sessions,
-                journal=journal,
-                state=state,
+                facts=facts,
                 observer=observer,
                 spec=unit_spec(plan),
                 latitude_deg=station.latitude_deg,
                 time_scale=station.time_scale,
                 power_control=table_map.coils is not None,
-                atomic=signals.held,
             )
             observer.run_started(state.report())
             if resume_state is not None:
