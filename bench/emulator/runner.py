@@ -13,7 +13,6 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Literal, TypeVar
 
 import numpy as np
@@ -25,6 +24,7 @@ from bench.emulator.profile import UnitProfile, load_profile
 from bench.emulator.table import TableSimulator
 from bench.emulator.unit import EmulatedUnit
 from bench.errors import BadInput
+from protocol.closing import Closing
 from protocol.messages import SERIAL_SIZE
 
 _FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
@@ -45,7 +45,7 @@ class UnitEndpoint:
     serial: str
 
 
-class EmulatorHandle:
+class EmulatorHandle(Closing):
     """A running emulator. Stop it with `stop()` or use it as a context manager.
 
     `units` and `table` are the live objects, for tests that need the truth or want to press
@@ -103,6 +103,10 @@ class EmulatorHandle:
 
         return asyncio.run_coroutine_threadsafe(run(), self._loop).result(START_TIMEOUT_S)
 
+    def close(self) -> None:
+        """The context manager's way out: the same as `stop`."""
+        self.stop()
+
     def stop(self) -> None:
         """Close the units and the server, end the loop's thread. Safe to call twice."""
         if self._stopped:
@@ -118,17 +122,6 @@ class EmulatorHandle:
             asyncio.run_coroutine_threadsafe(teardown(), self._loop).result(START_TIMEOUT_S)
         finally:
             _end_loop(self._loop, self._thread)
-
-    def __enter__(self) -> EmulatorHandle:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.stop()
 
 
 def _end_loop(loop: asyncio.AbstractEventLoop, thread: threading.Thread) -> None:
