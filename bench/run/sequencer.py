@@ -495,13 +495,14 @@ class Sequencer:
     def judge(self, ended_early: str | None = None) -> None:
         """Checks, statistics and verdict of every unit, recorded like any other fact."""
         limits = self.plan.limits
+        skipped = {item["what"]: item["reason"] for item in self.state.skipped}
         for session in self.sessions:
             unit = self.unit(session.slot)
-            skipped = {item["what"]: item["reason"] for item in self.state.skipped}
-            checks = unit_checks(unit, limits, self.plan.steps, skipped, ended_early)
+            statistics = unit_statistics(unit, limits.rms_confidence)
+            checks = unit_checks(unit, statistics, limits, self.plan.steps, skipped, ended_early)
             fields = {
                 "checks": [check.as_dict() for check in checks],
-                "statistics": unit_statistics(unit, limits.rms_confidence),
+                "statistics": statistics,
                 "verdict": verdict(checks),
                 "link": session.driver.link_counters(),
             }

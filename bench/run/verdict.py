@@ -75,8 +75,9 @@ def _time_to_first_north(unit: UnitState, limits: Any, missing: Missing) -> c.Ch
     return missing(name, reason)
 
 
-def _accuracy(unit: UnitState, limits: Any, missing: Missing) -> list[c.Check]:
-    statistics = unit_statistics(unit, limits.rms_confidence)
+def _accuracy(
+    unit: UnitState, statistics: Mapping[str, Mapping[str, Any]], limits: Any, missing: Missing
+) -> list[c.Check]:
     azimuth, pitch, roll = (statistics[k] for k in STATISTIC_KEYS)
     if azimuth["n"] == 0:
         return [missing(name, "no valid orientation measurement") for name in ACCURACY_CHECKS]
@@ -143,13 +144,15 @@ def _latitude_range(unit: UnitState, steps: set[str], missing: Missing) -> c.Che
 
 def unit_checks(
     unit: UnitState,
+    statistics: Mapping[str, Mapping[str, Any]],
     limits: Any,
     steps: Sequence[str],
     skipped: Mapping[str, str],
     ended_early: str | None = None,
 ) -> list[c.Check]:
-    """Every check of the plan for one unit, in the report's order. `skipped` maps a step the
-    station could not run to the reason; `ended_early` is why the run stopped, if it did."""
+    """Every check of the plan for one unit, in the report's order, from its `statistics`
+    (`unit_statistics`). `skipped` maps a step the station could not run to the reason;
+    `ended_early` is why the run stopped, if it did."""
     step_set = set(steps)
 
     def missing(name: str, reason: str) -> c.Check:
@@ -166,7 +169,7 @@ def unit_checks(
         if "power_on" in step_set:
             checks.append(_time_to_first_north(unit, limits, missing))
         if "orientations" in step_set:
-            checks += _accuracy(unit, limits, missing)
+            checks += _accuracy(unit, statistics, limits, missing)
         checks += [_flag_check(name, unit, step_set, skipped, missing) for name in FLAG_CHECKS]
     checks.append(_latitude_range(unit, step_set, missing))
     return checks
