@@ -23,7 +23,6 @@ import numpy as np
 from bench import calibration as cal
 from bench.errors import BadInput, RunAborted
 from bench.run import evaluate
-from bench.run.checks import error_statistics
 from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
 from bench.run.emulated import started_emulator
 from bench.run.session import (
@@ -33,6 +32,7 @@ from bench.run.session import (
     run_session,
 )
 from bench.run.signals import stop_signals_raise
+from bench.run.verdict import accuracy_errors
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
 # Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
@@ -108,16 +108,13 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
 
 
 def azimuth_summary(report: Mapping[str, Any]) -> dict[str, Any]:
-    errors = [
-        m["error"]["azimuth_deg"]
-        for m in report["units"][0]["measurements"]
-        if m["step"] == "orientation" and m["error"]["azimuth_deg"] is not None
-    ]
+    """A run's azimuth errors and the statistics its report already holds for them."""
+    unit = report["units"][0]
     return {
         "run_id": report["run_id"],
         "verdict": report["verdict"],
-        "errors_deg": errors,
-        **error_statistics(errors, 0.9).as_dict(),
+        "errors_deg": accuracy_errors(unit["measurements"], "azimuth_deg"),
+        **unit["statistics"]["azimuth_deg"],
     }
 
 
