@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import sqlite3
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -11,6 +12,8 @@ from bench.db.backend import Backend, ResultsDBError, one_line
 
 # A second process (a `northbench results` query during a run) may hold the file briefly.
 BUSY_TIMEOUT_S = 10.0
+# Pause between attempts to switch a new file to WAL while another opener holds it.
+WAL_RETRY_INTERVAL_S = 0.01
 
 
 class SqliteBackend(Backend):
@@ -31,9 +34,7 @@ class SqliteBackend(Backend):
         try:
             # Foreign keys are off in SQLite unless every connection asks for them.
             backend.execute("PRAGMA foreign_keys = ON")
-            # WAL lets readers query while a run writes; synchronous stays FULL, so a committed
-            # measurement survives a crash of the bench or of the machine.
-            backend.query("PRAGMA journal_mode = WAL")
+            _switch_to_wal(connection)
         except BaseException:
             backend.close()
             raise
@@ -54,3 +55,25 @@ class SqliteBackend(Backend):
 
     def lock_schema(self) -> None:
         """Nothing to do: the transaction's BEGIN IMMEDIATE already holds the write lock."""
+
+
+def _switch_to_wal(connection: sqlite3.Connection) -> None:
+    """Put the file in WAL mode, waiting up to BUSY_TIMEOUT_S for other openers.
+
+    WAL lets readers query while a run writes; synchronous stays FULL, so a committed
+    measurement survives a crash of the bench or of the machine. Switching a new file needs
+    its exclusive lock, and when two openers both hold the shared lock and ask for it, SQLite
+    answers one of them "database is locked" at once instead of calling the busy handler
+    (it would be a deadlock). So the pragma is retried here until the deadline.
+    """
+    deadline = time.monotonic() + BUSY_TIMEOUT_S
+    while True:
+        try:
+            connection.execute("PRAGMA journal_mode = WAL").close()
+            return
+        except sqlite3.OperationalError as exc:
+            # The primary result code; the extended ones (BUSY_RECOVERY, ...) are busy too.
+            locked = getattr(exc, "sqlite_errorcode", 0) & 0xFF == sqlite3.SQLITE_BUSY
+            if not locked or time.monotonic() >= deadline:
+                raise ResultsDBError(one_line(str(exc))) from exc
+        time.sleep(WAL_RETRY_INTERVAL_S)

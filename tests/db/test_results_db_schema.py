@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 
 import pytest
 import sample_records as sample
@@ -102,6 +103,36 @@ def test_simultaneous_first_opens_migrate_once(db_url: str) -> None:
         thread.start()
     for thread in threads:
         thread.join(timeout=30)
+    assert failures == []
+
+
+def test_new_sqlite_files_opened_at_once_all_open_in_wal_mode(tmp_path: Path) -> None:
+    # Switching a new file to WAL needs its exclusive lock, and SQLite answers a second opener
+    # "database is locked" at once rather than wait; one round hits that only now and then, so
+    # many fresh files are opened by threads released together.
+    rounds, openers = 150, 4
+    failures: list[BaseException] = []
+    for round_index in range(rounds):
+        path = tmp_path / f"results-{round_index}.sqlite"
+        start = threading.Barrier(openers)
+
+        def open_once(path: Path = path, start: threading.Barrier = start) -> None:
+            start.wait()
+            try:
+                open_results_db(path).close()
+            except BaseException as exc:
+                failures.append(exc)
+
+        threads = [threading.Thread(target=open_once) for _ in range(openers)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join(timeout=30)
+        backend = connect_backend(path, create=False)
+        try:
+            assert backend.query("PRAGMA journal_mode") == [{"journal_mode": "wal"}]
+        finally:
+            backend.close()
     assert failures == []
 
 
