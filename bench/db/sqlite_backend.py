@@ -71,7 +71,7 @@ def _switch_to_wal(connection: sqlite3.Connection) -> None:
         try:
             connection.execute("PRAGMA journal_mode = WAL").close()
             return
-        except sqlite3.OperationalError as exc:
+        except sqlite3.Error as exc:
             # The primary result code; the extended ones (BUSY_RECOVERY, ...) are busy too.
             locked = getattr(exc, "sqlite_errorcode", 0) & 0xFF == sqlite3.SQLITE_BUSY
             if not locked or time.monotonic() >= deadline:
