@@ -33,22 +33,22 @@ from bench.run.session import (
 )
 from bench.run.signals import stop_signals_raise
 from bench.run.verdict import accuracy_errors
+from protocol.messages import SENSOR_CHANNELS
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
 # Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
 FALLBACK_ACCEL_NOISE_G = 5e-5
-CHANNELS = ("gx_dph", "gy_dph", "ax_g", "ay_g")
 
 
 def sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.ChannelSigmas:
     """1-sigma of one position mean per channel: from the unit's own 1 Hz samples if it
     reported them (the median over all positions of std / sqrt(n)), else the plan's spec."""
-    per_channel: dict[str, list[float]] = {channel: [] for channel in CHANNELS}
+    per_channel: dict[str, list[float]] = {channel: [] for channel in SENSOR_CHANNELS}
     for record in records:
         for position in record["raw"]:
             spread = position.get("sample_std")
             if spread:
-                for channel in CHANNELS:
+                for channel in SENSOR_CHANNELS:
                     per_channel[channel].append(spread[channel] / math.sqrt(position["samples"]))
     if all(per_channel.values()):
         return cal.ChannelSigmas(**{c: float(np.median(v)) for c, v in per_channel.items()})
@@ -91,7 +91,7 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
         "serial": unit.serial,
         "run_id": sequencer.state.header["run_id"],
         **result.as_dict(),
-        "channel_sigmas": {c: getattr(sigmas, c) for c in CHANNELS},
+        "channel_sigmas": {c: getattr(sigmas, c) for c in SENSOR_CHANNELS},
         "calibration_before": records[-1]["calibration"],
         "written": None,
     }

@@ -72,6 +72,7 @@ from bench.model import (
     gyro_mean_sigma_dph,
     sensor_means,
 )
+from protocol.messages import SENSOR_CHANNELS
 
 FloatArray = NDArray[np.float64]
 
@@ -92,7 +93,6 @@ NOISE_TEST_LEVEL = 0.99
 _SINGULAR_CONDITION = 1e8
 
 _SENSORS = ("gyro", "accel")
-_CHANNELS = ("gx_dph", "gy_dph", "ax_g", "ay_g")
 # J turns (x, y) into (-y, x): the half-sum regressor is tan(eta/2) J d.
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -627,8 +627,8 @@ def _residuals(
         worst = 0.0
         if half_sums is not None:
             residual, normalized = half_sums.residual[k].ravel(), half_sums.normalized[k].ravel()
-            half_sum = dict(zip(_CHANNELS, map(float, residual), strict=True))
-            half_sum_normalized = dict(zip(_CHANNELS, map(float, normalized), strict=True))
+            half_sum = dict(zip(SENSOR_CHANNELS, map(float, residual), strict=True))
+            half_sum_normalized = dict(zip(SENSOR_CHANNELS, map(float, normalized), strict=True))
             worst = float(np.abs(normalized).max())
         used = alpha_fit.weights[k] > 0
         angle = {

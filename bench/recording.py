@@ -29,6 +29,7 @@ from urllib.parse import urlsplit
 
 from bench.errors import BadInput
 from bench.run.observer import Record, RunObserver
+from protocol.messages import SENSOR_CHANNELS
 
 Mode = Literal["file", "spawn", "connect", "off"]
 MODES: tuple[str, ...] = ("file", "spawn", "connect", "off")
@@ -40,8 +41,7 @@ VIEWER_START_TIMEOUT_S = 15.0
 FLUSH_TIMEOUT_S = 10.0
 
 ANGLES = ("azimuth_deg", "pitch_deg", "roll_deg")
-RAW_FIELDS = ("gx_dph", "gy_dph", "ax_g", "ay_g", "temperature_c")
-SAMPLE_FIELDS = ("gx_dph", "gy_dph", "ax_g", "ay_g")
+RAW_FIELDS = (*SENSOR_CHANNELS, "temperature_c")
 AXIS_COLOURS = [(220, 50, 47), (40, 170, 70), (38, 110, 220)]  # x red, y green, z blue
 TRUTH_COLOUR = (150, 150, 150)
 ERROR_COLOUR = (31, 95, 191)
@@ -255,7 +255,7 @@ class RerunRecorder(RunObserver):
 
         numbers = list(range(len(samples)))
         base = f"units/{slot}/samples/result_{result_id}/p{position}"
-        for key in SAMPLE_FIELDS:
+        for key in SENSOR_CHANNELS:
             path = f"{base}/{key}"
             self._style(path, rr.SeriesLines(names=f"result {result_id} position {position} {key}"))
             self._rec.send_columns(

@@ -427,6 +427,10 @@ class Sample(Packed):
     ay_g: float
 
 
+# The four sensor channels of a sample and of a position's means, in wire order.
+SENSOR_CHANNELS: tuple[str, ...] = tuple(field.name for field in dataclasses.fields(Sample))
+
+
 @dataclass(frozen=True, slots=True)
 class Samples(Packed):
     """GET_SAMPLES's reply: the request's four fields (count as returned), then the samples."""

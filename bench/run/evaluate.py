@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from bench import attitude, model
+from protocol.messages import SENSOR_CHANNELS
 
 ANGLE_KEYS = ("azimuth_deg", "pitch_deg", "roll_deg")
 
@@ -49,11 +50,8 @@ def truth_attitude(table: Mapping[str, float], geometry: Geometry) -> dict[str, 
 
 
 def raw_means(raw_positions: list[Mapping[str, float]]) -> model.RawMeans:
-    p0, p1 = raw_positions
-    return model.RawMeans.from_positions(
-        (p0["gx_dph"], p0["gy_dph"], p0["ax_g"], p0["ay_g"]),
-        (p1["gx_dph"], p1["gy_dph"], p1["ax_g"], p1["ay_g"]),
-    )
+    p0, p1 = ([position[c] for c in SENSOR_CHANNELS] for position in raw_positions)
+    return model.RawMeans.from_positions(p0, p1)
 
 
 def reference_attitude(

@@ -36,7 +36,7 @@ from bench.run.observer import RunObserver
 from bench.run.orientation_order import travel_order
 from bench.run.state import UnitState
 from bench.run.verdict import unit_checks, unit_statistics
-from protocol.messages import message_fields
+from protocol.messages import SENSOR_CHANNELS, message_fields
 
 T = TypeVar("T")
 
@@ -530,7 +530,7 @@ def with_sample_spread(
                 **means,
                 "sample_std": {
                     key: float(np.std([sample[key] for sample in position], ddof=1))
-                    for key in ("gx_dph", "gy_dph", "ax_g", "ay_g")
+                    for key in SENSOR_CHANNELS
                 },
             }
         )
