@@ -71,6 +71,7 @@ from bench.model import (
     case_frame_at_rest,
     gyro_mean_sigma_dph,
     sensor_means,
+    wrap_deg,
 )
 from protocol.messages import SENSOR_CHANNELS
 
@@ -337,6 +338,28 @@ class _HalfSumFit:
     jacobian: FloatArray  # d theta / d (x0, x1): [parameter, position, orientation, sensor, axis]
 
 
+@dataclass(frozen=True)
+class _ScaledNormal:
+    """A weighted design with unit-norm columns and the inverse of its normal matrix.
+
+    Scaling the columns first makes the condition number a test of separability alone,
+    not of the parameters' units (tan(eta/2) against deg/h against g).
+    """
+
+    columns: FloatArray  # weighted design / scale
+    scale: FloatArray  # each column's norm
+    inverse: FloatArray  # (columns^T columns)^-1
+
+    @classmethod
+    def of(cls, weighted: FloatArray) -> _ScaledNormal | None:
+        """None when the columns are not separable (condition beyond _SINGULAR_CONDITION)."""
+        scale = np.linalg.norm(weighted, axis=0)
+        columns = weighted / scale
+        if np.linalg.cond(columns) > _SINGULAR_CONDITION:
+            return None
+        return cls(columns, scale, np.linalg.inv(columns.T @ columns))
+
+
 def _fit_half_sums(data: _Stacked) -> _HalfSumFit | None:
     """WLS of s = b + t J d; None when the design is singular (too few or identical tilts)."""
     n = data.x0.shape[0]
@@ -346,12 +369,13 @@ def _fit_half_sums(data: _Stacked) -> _HalfSumFit | None:
         design[:, sensor, axis, column] = 1.0
     a = design.reshape(-1, 5)
     sd = data.half_sigma.reshape(-1)
-    weighted = a / sd[:, None]
-    scale = np.linalg.norm(weighted, axis=0)
-    if a.shape[0] < 5 or np.linalg.cond(weighted / scale) > _SINGULAR_CONDITION:
+    if a.shape[0] < 5:
         return None
-    normal_inverse = np.linalg.inv((weighted / scale).T @ (weighted / scale))
-    solver = (normal_inverse @ (weighted / scale).T / sd) / scale[:, None]  # theta = solver @ s
+    scaled = _ScaledNormal.of(a / sd[:, None])
+    if scaled is None:
+        return None
+    # theta = solver @ s
+    solver = (scaled.inverse @ scaled.columns.T / sd) / scaled.scale[:, None]
     theta = solver @ data.half_sum.reshape(-1)
     residual = data.half_sum.reshape(-1) - a @ theta
     leverage = np.einsum("ij,ji->i", a, solver).reshape(n, 2, 2)
@@ -434,11 +458,10 @@ def _crlb(data: _Stacked, eta_rad: float, mu_rad: float) -> tuple[float | None, 
         for column, (sensor, axis) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1)), start=2):
             jac[position, :, sensor, axis, column] = 1.0
     weighted = jac.reshape(-1, 6) / np.broadcast_to(data.sigma, (2, n, 2, 2)).reshape(-1, 1)
-    scale = np.linalg.norm(weighted, axis=0)
-    if np.linalg.cond(weighted / scale) > _SINGULAR_CONDITION:
+    scaled = _ScaledNormal.of(weighted)
+    if scaled is None:
         return None, None
-    scaled_inverse = np.linalg.inv((weighted / scale).T @ (weighted / scale))
-    variances = np.diag(scaled_inverse)[:2] / scale[:2] ** 2
+    variances = np.diag(scaled.inverse)[:2] / scaled.scale[:2] ** 2
     return math.degrees(math.sqrt(variances[0])), math.degrees(math.sqrt(variances[1]))
 
 
@@ -455,19 +478,26 @@ def _tilts(data: _Stacked) -> tuple[FloatArray, FloatArray]:
 def _tilt_rule_met(tilt: FloatArray, direction: FloatArray) -> bool:
     """At least two tilts >= MIN_TILT_DEG whose directions differ by the minimum separation."""
     tilted = direction[tilt >= MIN_TILT_DEG]
-    gaps = np.abs((tilted[:, None] - tilted[None, :] + 180.0) % 360.0 - 180.0)
+    gaps = np.abs(wrap_deg(tilted[:, None] - tilted[None, :]))
     return bool((gaps >= MIN_TILT_SEPARATION_DEG).any())
 
 
 def _refusal(
-    n: int, n_tilted: int, tilt_rule: bool, eta_crlb: float | None, max_eta_sigma_deg: float
+    n: int,
+    singular: bool,
+    n_tilted: int,
+    tilt_rule: bool,
+    eta_crlb: float | None,
+    max_eta_sigma_deg: float,
 ) -> str | None:
-    """Why eta cannot be reported, or None."""
+    """Why eta cannot be reported, or None; `singular`: the half-sum fit found no solution."""
     if n < 2:
         return (
             "eta not separable: a single orientation gives 4 half-sum equations for 5 unknowns "
             "(eta, two drifts, two biases)"
         )
+    if singular:
+        return "eta not separable: the half-sum equations are singular for this geometry"
     if not tilt_rule:
         return (
             f"eta not separable: it needs at least 2 orientations tilted >= {MIN_TILT_DEG:g} deg "
@@ -517,10 +547,13 @@ def estimate_calibration(
     eta_at = eta_rad if eta_rad is not None else 0.0
     eta_crlb, mu_crlb = _crlb(data, eta_at, alpha_fit.alpha - eta_at / 2.0)
     n_tilted = int((tilt >= MIN_TILT_DEG).sum())
-    refusal = (
-        "eta not separable: the half-sum equations are singular for this geometry"
-        if half_sums is None and n >= 2
-        else _refusal(n, n_tilted, _tilt_rule_met(tilt, direction), eta_crlb, max_eta_sigma_deg)
+    refusal = _refusal(
+        n,
+        half_sums is None,
+        n_tilted,
+        _tilt_rule_met(tilt, direction),
+        eta_crlb,
+        max_eta_sigma_deg,
     )
 
     eta = mu = covariance_eta_mu = mu_source = None
