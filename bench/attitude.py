@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bench.model import azimuth_from_rad
+
 FloatArray = NDArray[np.float64]
 
 
@@ -51,9 +53,7 @@ def euler_from_dcm(dcm: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """
     c = np.asarray(dcm, dtype=np.float64)
     pitch = np.degrees(np.arcsin(np.clip(-c[..., 0, 2], -1.0, 1.0)))
-    azimuth = np.mod(np.degrees(np.arctan2(c[..., 0, 1], c[..., 0, 0])), 360.0)
-    # mod can round a tiny negative angle up to exactly 360; the convention is [0, 360).
-    azimuth = np.where(azimuth >= 360.0, 0.0, azimuth)
+    azimuth = azimuth_from_rad(np.arctan2(c[..., 0, 1], c[..., 0, 0]))
     roll = np.degrees(np.arctan2(c[..., 1, 2], c[..., 2, 2]))
     return azimuth, pitch, roll
 

@@ -194,10 +194,15 @@ def sensor_means(
     return RawMeans(gx0, gy0, ax0, ay0, gx1, gy1, ax1, ay1)
 
 
-def gyro_sample_sigma_dph(params: UnitParams) -> FloatArray:
+def arw_sample_sigma_dph(arw_dpsh: ArrayLike) -> FloatArray:
     """1-sigma of one 1 Hz gyro sample: ARW (deg/sqrt(h)) * 60, because an ARW of A deg/sqrt(h)
     gives a mean over t hours a sigma of A / sqrt(t) deg/h, and 1 s is 1/3600 h."""
-    return np.asarray(params.arw_dpsh) * np.sqrt(SECONDS_PER_HOUR)
+    return np.asarray(arw_dpsh) * np.sqrt(SECONDS_PER_HOUR)
+
+
+def gyro_sample_sigma_dph(params: UnitParams) -> FloatArray:
+    """1-sigma of one 1 Hz gyro sample of this unit (see `arw_sample_sigma_dph`)."""
+    return arw_sample_sigma_dph(params.arw_dpsh)
 
 
 def accel_sample_sigma_g(params: UnitParams) -> FloatArray:
@@ -268,7 +273,7 @@ def case_frame_from_raw(
     return CaseFrame(wx, wy, fx, fy)
 
 
-def _wrap_azimuth(psi_rad: FloatArray, ft: type[np.floating[Any]]) -> FloatArray:
+def azimuth_from_rad(psi_rad: FloatArray, ft: type[np.floating[Any]] = np.float64) -> FloatArray:
     """Radians to degrees in [0, 360); a value that rounds to 360 becomes 0 (ICD A.6)."""
     psi = np.mod(np.rad2deg(psi_rad), ft(360))
     return np.where(psi >= ft(360), ft(0), psi).astype(ft)
@@ -295,7 +300,7 @@ def solve_case_frame(
     vertical = ft(EARTH_RATE_DPH) * np.sin(np.deg2rad(np.asarray(latitude_deg, dtype=ft)))
     numerator, denominator = _mended_eq9(wx, wy, ax, ay, vertical)
     return Attitude(
-        azimuth_deg=_wrap_azimuth(np.arctan2(numerator, denominator), ft),
+        azimuth_deg=azimuth_from_rad(np.arctan2(numerator, denominator), ft),
         pitch_deg=np.rad2deg(np.arcsin(-ax)),
         roll_deg=np.rad2deg(np.arcsin(ay / np.sqrt(1 - ax * ax))),
     )
@@ -331,7 +336,7 @@ def solve_printed_eq9(
     vertical = EARTH_RATE_DPH * np.sin(np.deg2rad(latitude_deg))
     numerator = ax * ay * wx + (1 - ax**2) * wy + vertical * ay
     denominator = (wx + vertical) * np.sqrt(1 - ax**2 - ay**2)
-    return _wrap_azimuth(np.arctan2(numerator, denominator), np.float64)
+    return azimuth_from_rad(np.arctan2(numerator, denominator))
 
 
 # ---------------------------------------------------------------------------- error budget
@@ -417,9 +422,7 @@ def noise_floor_deg(
     then has a sigma of ARW * 60 / sqrt(T) deg/h (two means of T/2 each, halved), and a
     level unit turns it into azimuth through 1 / (We cos(phi)) radians per unit rate.
     """
-    rate_sigma = _half_difference_sigma(
-        np.asarray(arw_dpsh) * np.sqrt(SECONDS_PER_HOUR), total_sample_s
-    )
+    rate_sigma = _half_difference_sigma(arw_sample_sigma_dph(arw_dpsh), total_sample_s)
     return np.rad2deg(rate_sigma / (EARTH_RATE_DPH * np.cos(np.deg2rad(latitude_deg))))
 
 
@@ -478,9 +481,7 @@ def error_budget(
     index = index_error_sensitivity(pitch_deg, roll_deg) * spec.eta_residual_deg
     latitude = latitude_sensitivity(azimuth_deg, pitch_deg, roll_deg) * spec.latitude_error_deg
     accel = (d_fx + d_fy) * spec.accel_bias_residual_g
-    rate_sigma = _half_difference_sigma(
-        spec.arw_dpsh * np.sqrt(SECONDS_PER_HOUR), spec.total_sample_s
-    )
+    rate_sigma = _half_difference_sigma(arw_sample_sigma_dph(spec.arw_dpsh), spec.total_sample_s)
     force_sigma = _half_difference_sigma(spec.accel_noise_g, spec.total_sample_s)
     noise = np.hypot(rate_sigma * np.hypot(d_eps_x, d_eps_y), force_sigma * np.hypot(d_fx, d_fy))
     terms = np.broadcast_arrays(drift, index, latitude, accel)
