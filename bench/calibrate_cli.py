@@ -22,6 +22,7 @@ import numpy as np
 
 from bench import calibration as cal
 from bench.errors import BadInput, RunAborted
+from bench.model import UnitParams
 from bench.run import evaluate
 from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
 from bench.run.emulated import started_emulator
@@ -52,9 +53,12 @@ def sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.Channe
                     per_channel[channel].append(spread[channel] / math.sqrt(position["samples"]))
     if all(per_channel.values()):
         return cal.ChannelSigmas(**{c: float(np.median(v)) for c, v in per_channel.items()})
-    gyro = plan.unit_spec.arw_dpsh * 60.0 / math.sqrt(plan.sample_s)
-    accel = FALLBACK_ACCEL_NOISE_G / math.sqrt(plan.sample_s)
-    return cal.ChannelSigmas(gyro, gyro, accel, accel)
+    spec = UnitParams(
+        arw_dpsh=plan.unit_spec.arw_dpsh,
+        accel_noise_g=FALLBACK_ACCEL_NOISE_G,
+        sample_s=plan.sample_s,
+    )
+    return cal.ChannelSigmas.from_unit_params(spec)
 
 
 def observations(
@@ -91,7 +95,7 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
         "serial": unit.serial,
         "run_id": sequencer.state.header["run_id"],
         **result.as_dict(),
-        "channel_sigmas": {c: getattr(sigmas, c) for c in SENSOR_CHANNELS},
+        "channel_sigmas": dataclasses.asdict(sigmas),
         "calibration_before": records[-1]["calibration"],
         "written": None,
     }
@@ -129,18 +133,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.verify and not args.write:
         raise BadInput("--verify: needs --write (nothing new to verify)")
     options: RunOptions = options_from(args, args.plan)
-    if options.units > 1 or len(resolved_station(options).units) > 1:
+    station = resolved_station(options)
+    if options.units > 1 or len(station.units) > 1:
         raise BadInput("--units: one unit at a time (the station must have one unit)")
     # As for `run`: a signal interrupts the run in progress, a late one only notes itself.
     with stop_signals_raise() as signals, contextlib.ExitStack() as stack:
         try:
             if options.emulate and args.verify:
                 # One emulator for both runs: the unit keeps the calibration written to it.
-                station = resolved_station(options)
                 options.emulator = stack.enter_context(started_emulator(options, station))
             return calibrate_and_verify(args, options)
         finally:
             signals.defer()
+
+
+def write_calibration_json(run_dir: Path, document: Mapping[str, Any]) -> None:
+    (run_dir / "calibration.json").write_text(json.dumps(document, indent=2) + "\n")
 
 
 def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
@@ -148,24 +156,23 @@ def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
 
     def work(bench: Bench) -> None:
         document.update(calibrate(bench, args.write))
-        (bench.run_dir / "calibration.json").write_text(json.dumps(document, indent=2) + "\n")
+        write_calibration_json(bench.run_dir, document)
 
     report, run_dir = run_session("calibrate", options, work)
     from bench.db.store import open_results_db
 
-    db = open_results_db(options.db_url or options.out_dir / "results.sqlite")
-    db.record_calibration(
-        report["run_id"],
-        document["serial"],
-        {
-            **document,
-            "sigma": {"eta_deg": document["eta_sigma_deg"], "mu_deg": document["mu_sigma_deg"]},
-            "crlb": {"eta_deg": document["eta_crlb_deg"], "mu_deg": document["mu_crlb_deg"]},
-            "crc32": (document["written"] or {}).get("crc32"),
-        },
-        written=bool(document["written"]),
-    )
-    db.close()
+    with open_results_db(options.results_db) as db:
+        db.record_calibration(
+            report["run_id"],
+            document["serial"],
+            {
+                **document,
+                "sigma": {"eta_deg": document["eta_sigma_deg"], "mu_deg": document["mu_sigma_deg"]},
+                "crlb": {"eta_deg": document["eta_crlb_deg"], "mu_deg": document["mu_crlb_deg"]},
+                "crc32": (document["written"] or {}).get("crc32"),
+            },
+            written=bool(document["written"]),
+        )
     print(
         f"eta {document['eta_deg']} +- {document['eta_sigma_deg']} deg "
         f"(bound {document['eta_crlb_deg']}), mu {document['mu_deg']} +- "
@@ -178,7 +185,7 @@ def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
         verify_options = dataclasses.replace(options, plan_path=args.verify_plan)
         after, verify_dir = run_session("run", verify_options, lambda bench: bench.sequencer.run())
         document["verify"] = {"before": azimuth_summary(report), "after": azimuth_summary(after)}
-        (run_dir / "calibration.json").write_text(json.dumps(document, indent=2) + "\n")
+        write_calibration_json(run_dir, document)
         print(
             f"azimuth RMS before {document['verify']['before']['rms']:.4f} deg, "
             f"after {document['verify']['after']['rms']:.4f} deg"

@@ -94,7 +94,7 @@ class ConsoleProgress(RunObserver):
 def build_observers(
     options: RunOptions, run_id: str, run_dir: Path, total: int
 ) -> list[RunObserver]:
-    database = DatabaseWriter(options.db_url or options.out_dir / "results.sqlite")
+    database = DatabaseWriter(options.results_db)
     observers: list[RunObserver] = [database]
     if options.rerun != "off":
         # rerun-sdk takes a second to import: only a run that records pays for it.

@@ -67,6 +67,11 @@ class RunOptions:
     # A running in-process emulator to use instead of starting one (calibrate --verify).
     emulator: EmulatorHandle | None = None
 
+    @property
+    def results_db(self) -> str | Path:
+        """The results database: --db, else the SQLite file in the reports folder."""
+        return self.db_url or self.out_dir / "results.sqlite"
+
 
 def new_run_id() -> str:
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
