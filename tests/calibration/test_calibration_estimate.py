@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from calibration_truth import add_noise, mean_sigmas, observations, raw_means
+from calibration_truth import EARTH_RATE_DPH, add_noise, mean_sigmas, observations, raw_means
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -82,7 +82,7 @@ def test_level_only_plan_refuses_eta_but_gives_alpha():
     assert result.alpha_deg.value == pytest.approx(mu + eta / 2, abs=1e-9)
     # Only the gyros see a horizontal vector, |v| = We cos(phi) at every heading; each angle
     # has sigma sigma_d / |v| with sigma_d = sigma / sqrt(2), and 4 of them average.
-    horizontal = 15.0410668761 * math.cos(math.radians(LATITUDE))
+    horizontal = EARTH_RATE_DPH * math.cos(math.radians(LATITUDE))
     expected_sigma = math.degrees(GYRO_SIGMA / math.sqrt(2) / horizontal / 2)
     assert result.alpha_deg.sigma == pytest.approx(expected_sigma, rel=1e-6)
     # The drifts and biases are still fitted (the gyro bounds eta weakly, ~0.05 deg).

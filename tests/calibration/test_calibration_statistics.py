@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from calibration_truth import add_noise, crlb_deg, mean_sigmas, observations, raw_means
+from calibration_truth import (
+    EARTH_RATE_DPH,
+    add_noise,
+    crlb_deg,
+    mean_sigmas,
+    observations,
+    raw_means,
+)
 
 from bench.calibration import estimate_calibration, tilted_plan
 
@@ -111,7 +118,7 @@ def test_level_only_plan_gives_alpha_with_an_honest_sigma():
         assert not result.eta_separable and result.eta_deg is None
         errors.append(result.alpha_deg.value - (mu[i] + eta[i] / 2))
         sigmas.append(result.alpha_deg.sigma)
-    horizontal = 15.0410668761 * np.cos(np.radians(LATITUDE))
+    horizontal = EARTH_RATE_DPH * np.cos(np.radians(LATITUDE))
     expected = np.degrees(gyro / np.sqrt(2) / horizontal / 2)
     errors = np.array(errors)
     assert abs(errors.mean()) < 2.5 * errors.std(ddof=1) / np.sqrt(n)
