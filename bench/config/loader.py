@@ -8,14 +8,16 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from bench.errors import BadInput
 from bench.safe_names import printable
 
 ModelT = TypeVar("ModelT", bound=BaseModel)
+# An azimuth-like angle in a file: a heading, a slot's offset on the table.
+Heading = Annotated[float, Field(ge=0, lt=360)]
 
 
 class StrictModel(BaseModel):

@@ -33,7 +33,7 @@ from typing import Annotated, Literal
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator
 from pydantic_core import PydanticCustomError
 
-from bench.config.loader import StrictModel, load_toml
+from bench.config.loader import Heading, StrictModel, load_toml
 
 UNIT_DEFAULT_SAMPLE_S = 50.0
 """ICD A.5: the unit's default sample time per position."""
@@ -45,7 +45,6 @@ UNIT_LATITUDE_LIMIT_DEG = 80.0
 StepName = Literal[
     "power_on", "self_test", "latitude_range", "orientations", "motion", "tilt_alarm"
 ]
-Heading = Annotated[float, Field(ge=0, lt=360)]
 TableTilt = Annotated[float, Field(ge=-30, le=30)]  # ICD part B: pitch and roll travel
 SampleSeconds = Annotated[float, Field(ge=1, le=600)]  # ICD A.3: MEASURE 1000..600000 ms
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]

@@ -36,7 +36,7 @@ import serial.urlhandler
 from pydantic import AfterValidator, Field, ValidationError, field_validator
 from pydantic_core import PydanticCustomError
 
-from bench.config.loader import StrictModel, load_toml
+from bench.config.loader import Heading, StrictModel, load_toml
 from bench.errors import BadInput
 
 MODBUS_TCP_PORT = 502
@@ -119,7 +119,6 @@ def _check_serial_port(port: str) -> str:
 
 TableUrl = Annotated[str, AfterValidator(_check_table_url)]
 SerialPort = Annotated[str, AfterValidator(_check_serial_port)]
-Heading = Annotated[float, Field(ge=0, lt=360)]
 
 
 class TableSection(StrictModel):
@@ -168,6 +167,10 @@ class Station(StrictModel):
             )
         return units
 
+    def with_map(self, map_path: Path) -> Station:
+        """This station with its table map at `map_path` (resolved, or a run folder's copy)."""
+        return self.model_copy(update={"table": self.table.model_copy(update={"map": map_path})})
+
 
 def load_station(path: Path) -> Station:
     """Read and validate a station file; the table map must exist (relative to the file)."""
@@ -177,7 +180,7 @@ def load_station(path: Path) -> Station:
         raise BadInput(
             f"{path}: table.map: no such file {str(map_path)!r} (value: {str(station.table.map)!r})"
         )
-    return station.model_copy(update={"table": station.table.model_copy(update={"map": map_path})})
+    return station.with_map(map_path)
 
 
 # Which command-line option set the value at an error's location in the station.

@@ -346,8 +346,7 @@ def _station_of_run(run_dir: Path) -> Station:
     """The station copied into a run folder, with the table map copied beside it: the copy's
     own map path may be relative to where the station file was."""
     station = load_toml(run_dir / "station.toml", Station)
-    table = station.table.model_copy(update={"map": run_dir / TABLE_MAP_COPY})
-    return station.model_copy(update={"table": table})
+    return station.with_map(run_dir / TABLE_MAP_COPY)
 
 
 def _resume_options(options: RunOptions, state: RunState) -> RunOptions:
