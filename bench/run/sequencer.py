@@ -92,6 +92,7 @@ class Sequencer:
         latitude_deg: float,
         time_scale: float,
         power_control: bool,
+        started: float,
     ):
         self.plan = plan
         self.table = table
@@ -104,7 +105,8 @@ class Sequencer:
         self.latitude_deg = latitude_deg
         self.time_scale = time_scale
         self.power_control = power_control
-        self._t0 = time.monotonic()
+        # The run's start (time.monotonic()): every time the run reports counts from it.
+        self._t0 = started
         self._pool = ThreadPoolExecutor(max_workers=max(1, len(self.sessions)))
 
     # ------------------------------------------------------------------ bookkeeping
@@ -121,17 +123,18 @@ class Sequencer:
         self, slot: int, kind: str, detail: str, level: str = "info", **numbers: float
     ) -> None:
         """A fact about one unit for the report's events; `numbers` go in beside the text."""
+        now = self.elapsed()
         self.record(
             "event",
             slot=slot,
             event={
-                "t_wall_s": round(self.elapsed(), 4),
+                "t_wall_s": round(now, 4),
                 "kind": kind,
                 "detail": detail,
                 **numbers,
             },
         )
-        self.observer.protocol_event(self.elapsed(), slot, level, f"{kind}: {detail}")
+        self.observer.protocol_event(now, slot, level, f"{kind}: {detail}")
 
     def unit(self, slot: int) -> UnitState:
         return self.state.units[slot]
@@ -245,7 +248,7 @@ class Sequencer:
 
     def step_orientations(self) -> None:
         orientations = self.orientations()
-        if not self.table.has_axis("pitch") or not self.table.has_axis("roll"):
+        if not self._table_can_tilt():
             for o in orientations:
                 if o.tilted:
                     self.skip(f"orientation {o.index} {o.as_dict()}", "the table has no tilt axes")
@@ -278,7 +281,7 @@ class Sequencer:
 
     def step_tilt_alarm(self) -> None:
         alarm = self.plan.tilt_alarm
-        if not self.table.has_axis("pitch") or not self.table.has_axis("roll"):
+        if not self._table_can_tilt():
             self.skip("tilt_alarm", "the table has no tilt axes")
             return
         pending = self.not_yet_measured("tilt_alarm")
@@ -297,8 +300,12 @@ class Sequencer:
     def first_orientation(self) -> Orientation | None:
         if "orientations" not in self.plan.steps:
             return None
-        level = [o for o in self.orientations() if not o.tilted] or self.orientations()
+        orientations = self.orientations()
+        level = [o for o in orientations if not o.tilted] or orientations
         return level[0] if level else None
+
+    def _table_can_tilt(self) -> bool:
+        return self.table.has_axis("pitch") and self.table.has_axis("roll")
 
     def skip(self, what: str, reason: str) -> None:
         self.record("skipped", item={"what": what, "reason": reason})

@@ -264,6 +264,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 latitude_deg=station.latitude_deg,
                 time_scale=station.time_scale,
                 power_control=table_map.coils is not None,
+                started=started_wall,
             )
             observer.run_started(state.report())
             if resume_state is not None:
