@@ -25,7 +25,6 @@ class Geometry:
 
     north_offset_deg: float
     slot_offset_deg: float
-    latitude_deg: float
 
 
 def wrap_half_open(angle_deg: float) -> float:

@@ -241,9 +241,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 UnitSession(
                     unit.slot,
                     driver,
-                    evaluate.Geometry(
-                        station.table.north_offset_deg, unit.slot_offset_deg, station.latitude_deg
-                    ),
+                    evaluate.Geometry(station.table.north_offset_deg, unit.slot_offset_deg),
                 )
                 for unit, driver in zip(station.units, drivers, strict=True)
             ]
@@ -313,8 +311,6 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
         report = state.report()
         write_outputs(report, run_dir, observer)
         if failure is not None:
-            if isinstance(failure, BenchError):
-                raise failure
             if isinstance(failure, KeyboardInterrupt):
                 raise Interrupted("interrupted") from None
             raise failure
