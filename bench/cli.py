@@ -38,11 +38,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
-    parsed, rest = _parser().parse_known_args(args[:1])
+    parsed = _parser().parse_args(args[:1])
     module_name, _ = SUBCOMMANDS[parsed.command]
     sub_main: Callable[[list[str]], int] = importlib.import_module(module_name).main
     try:
-        return sub_main(args[1:] + rest)
+        return sub_main(args[1:])
     except BenchError as exc:
         print(f"northbench {parsed.command}: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -18,7 +18,6 @@ import numpy as np
 from scipy.stats import chi2
 
 Outcome = Literal["pass", "fail", "marginal", "skipped", "error"]
-Comparison = Literal["<=", "abs<=", "=="]
 
 # The order in which a unit verdict is decided: the worst outcome present wins.
 _SEVERITY: dict[str, int] = {"pass": 0, "skipped": 0, "marginal": 1, "fail": 2, "error": 3}

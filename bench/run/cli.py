@@ -8,6 +8,7 @@ from pathlib import Path
 
 from bench.drivers.northfinder import RECONNECT_WINDOW_S
 from bench.errors import BadInput
+from bench.recording import MODES
 from bench.run.checks import exit_code
 from bench.run.outputs import checks_table
 from bench.run.session import Bench, RunOptions, run_session
@@ -84,11 +85,7 @@ def options_from(args: argparse.Namespace, plan: Path) -> RunOptions:
     if station is None:
         raise BadInput("--station: a station file is needed (or --emulate)")
     mode, *rest = args.rerun
-    if (
-        mode not in ("file", "spawn", "connect", "off")
-        or (mode == "connect") != bool(rest)
-        or len(rest) > 1
-    ):
+    if mode not in MODES or (mode == "connect") != bool(rest) or len(rest) > 1:
         raise BadInput(
             f"--rerun: expected file, spawn, connect URL or off (value: {' '.join(args.rerun)!r})"
         )

@@ -11,9 +11,8 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from bench.run import checks as c
+from bench.run.evaluate import ANGLE_KEYS
 from bench.run.state import UnitState
-
-STATISTIC_KEYS = ("azimuth_deg", "pitch_deg", "roll_deg")
 
 # Every check that needs the unit to measure, with the plan step that provides its data.
 MEASURING_CHECKS = (
@@ -48,7 +47,7 @@ def accuracy_errors(measurements: Sequence[Mapping[str, Any]], key: str) -> list
 def unit_statistics(unit: UnitState, confidence: float) -> dict[str, dict[str, float]]:
     return {
         key: c.error_statistics(accuracy_errors(unit.measurements, key), confidence).as_dict()
-        for key in STATISTIC_KEYS
+        for key in ANGLE_KEYS
     }
 
 
@@ -78,7 +77,7 @@ def _time_to_first_north(unit: UnitState, limits: Any, missing: Missing) -> c.Ch
 def _accuracy(
     unit: UnitState, statistics: Mapping[str, Mapping[str, Any]], limits: Any, missing: Missing
 ) -> list[c.Check]:
-    azimuth, pitch, roll = (statistics[k] for k in STATISTIC_KEYS)
+    azimuth, pitch, roll = (statistics[k] for k in ANGLE_KEYS)
     if azimuth["n"] == 0:
         return [missing(name, "no valid orientation measurement") for name in ACCURACY_CHECKS]
     firmware = [
