@@ -120,17 +120,18 @@ def read_capture(path: Path | str, raw_direction: Direction = "rx") -> Capture:
     records = []
     while offset < len(data):
         if len(data) < offset + _RECORD.size:
-            return Capture(False, header, tuple(records), truncated=True)
+            break
         code, t, count = _RECORD.unpack_from(data, offset)
         direction = _DIRECTIONS.get(code)
         if direction is None:
             raise CaptureError(f"bad direction byte {code!r} in the record at byte {offset}")
         start = offset + _RECORD.size
         if len(data) < start + count:
-            return Capture(False, header, tuple(records), truncated=True)
+            break
         records.append(CaptureRecord(direction, t, data[start : start + count]))
         offset = start + count
-    return Capture(False, header, tuple(records))
+    # Complete records end exactly at the end of the file; a break leaves bytes behind.
+    return Capture(False, header, tuple(records), truncated=offset < len(data))
 
 
 def _parse_header(encoded: bytes) -> dict[str, Any]:

@@ -20,4 +20,4 @@ def crc16_ccitt_false(data: BytesLike) -> int:
 
 def crc32(data: BytesLike) -> int:
     """CRC-32/ISO-HDLC, as an unsigned 32-bit value (the frame CRC)."""
-    return zlib.crc32(data) & 0xFFFFFFFF
+    return zlib.crc32(data)  # unsigned on Python 3, no mask needed

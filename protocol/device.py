@@ -17,11 +17,14 @@ from protocol.frame import FLAG_EVENT, FLAG_RESP, Frame, FrameDecoder, encode_fr
 from protocol.messages import (
     COMMANDS,
     EVENTS,
+    NAK_TEXT_MAX,
     MsgId,
     Nak,
     NakCode,
     Packed,
     PayloadTooShort,
+    UnknownMessage,
+    decode_message,
     msg_name,
 )
 
@@ -39,16 +42,15 @@ class DeviceEndpoint:
     so the SEQ order on the wire is the numbering order even with events from other threads).
     """
 
-    def __init__(self, write: Callable[[bytes], None], baudrate: int = 115200):
+    def __init__(self, write: Callable[[bytes], None]):
         self._write = write
-        self._baudrate = baudrate
         self._lock = threading.Lock()
         self.ignored_frames = 0  # RESP/EVENT frames and SEQ 0 commands (A.6)
         self.replays = 0  # retransmissions answered from the replay memory
         self._boot()
 
     def _boot(self) -> None:
-        self.decoder = FrameDecoder(self._baudrate)
+        self.decoder = FrameDecoder()
         self._seq = 0
         # Replay memory (A.2, A.6): the last command taken for execution and its reply bytes,
         # plus the retransmissions that arrived before that reply existed.
@@ -85,14 +87,15 @@ class DeviceEndpoint:
                     self._write(self._last_reply)
                 return None
             self._last_command, self._last_reply, self._owed_replays = frame, None, 0
-        types = COMMANDS.get(frame.msg_id)
-        if types is None:
+        try:
+            message = decode_message(frame)
+        except UnknownMessage:
             self._send_reply(frame, Nak(frame.msg_id, NakCode.UNKNOWN_MSG, 0, "unknown"))
             return None
-        try:
-            message = types[0].decode(frame.payload)
         except PayloadTooShort as exc:
-            self._send_reply(frame, Nak(frame.msg_id, NakCode.BAD_LENGTH, 0, str(exc)[:64]))
+            # The exception's text is ASCII, so characters are bytes here.
+            text = str(exc)[:NAK_TEXT_MAX]
+            self._send_reply(frame, Nak(frame.msg_id, NakCode.BAD_LENGTH, 0, text))
             return None
         return IncomingCommand(frame, message)
 

@@ -130,11 +130,10 @@ class FrameDecoder:
     one decoder belongs to one reading thread.
     """
 
-    def __init__(self, baudrate: int = 115200, stale_after_s: float = STALE_AFTER_S):
+    def __init__(self, baudrate: int = 115200):
         if baudrate <= 0:
             raise ValueError(f"baudrate must be positive, not {baudrate!r}")
         self.baudrate = baudrate
-        self.stale_after_s = stale_after_s
         self._buffer = bytearray()
         # Stream offset of _buffer[0], and (stream offset, arrival time) of every chunk that
         # still has bytes buffered: a partial frame's age is that of the chunk holding its SYNC.
@@ -191,7 +190,7 @@ class FrameDecoder:
         size = MIN_FRAME_SIZE
         if len(self._buffer) >= HEADER_SIZE:
             size += _HEADER.unpack_from(self._buffer, 2)[5]
-        return self.stale_after_s + transfer_time_s(size, self.baudrate)
+        return STALE_AFTER_S + transfer_time_s(size, self.baudrate)
 
     def _expire(self, now: float, frames: list[Frame]) -> None:
         while self._buffer and now - self._arrivals[0][1] > self._patience_s():

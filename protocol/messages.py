@@ -153,6 +153,17 @@ def _ascii_text(raw: bytes) -> str:
     return raw.rstrip(b"\0").decode("ascii", errors="replace")
 
 
+# The serial and firmware fields of INFO and HELLO.
+_TEXT_DECODE: Mapping[str, Callable[[Any], Any]] = {
+    "serial": _ascii_text,
+    "firmware": _ascii_text,
+}
+_TEXT_ENCODE: Mapping[str, Callable[[Any], Any]] = {
+    "serial": _ascii_field,
+    "firmware": _ascii_field,
+}
+
+
 class Packed:
     """Base of every payload: a fixed little-endian layout, one struct item per field in order.
 
@@ -286,14 +297,10 @@ class GetSamples(Packed):
 class Info(Packed):
     _LAYOUT: ClassVar[struct.Struct] = struct.Struct("<16s16sBBHI")
     _DECODE: ClassVar[Mapping[str, Callable[[Any], Any]]] = {
-        "serial": _ascii_text,
-        "firmware": _ascii_text,
+        **_TEXT_DECODE,
         "capabilities": Capabilities,
     }
-    _ENCODE: ClassVar[Mapping[str, Callable[[Any], Any]]] = {
-        "serial": _ascii_field,
-        "firmware": _ascii_field,
-    }
+    _ENCODE: ClassVar[Mapping[str, Callable[[Any], Any]]] = _TEXT_ENCODE
     serial: str
     firmware: str
     protocol_version: int
@@ -457,7 +464,8 @@ class Samples(Packed):
         result_id, position, offset, count = cls._HEAD.unpack_from(payload)
         size = Sample._LAYOUT.size
         _require(cls, payload, cls._HEAD.size + count * size)
-        samples = tuple(Sample.decode(payload[cls._HEAD.size + k * size :]) for k in range(count))
+        body = payload[cls._HEAD.size : cls._HEAD.size + count * size]
+        samples = tuple(Sample(*values) for values in Sample._LAYOUT.iter_unpack(body))
         return cls(result_id, position, offset, count, samples)
 
 
@@ -501,14 +509,8 @@ class Nak(Packed):
 class Hello(Packed):
     MSG_ID: ClassVar[MsgId] = MsgId.HELLO
     _LAYOUT: ClassVar[struct.Struct] = struct.Struct("<I16s16sB")
-    _DECODE: ClassVar[Mapping[str, Callable[[Any], Any]]] = {
-        "serial": _ascii_text,
-        "firmware": _ascii_text,
-    }
-    _ENCODE: ClassVar[Mapping[str, Callable[[Any], Any]]] = {
-        "serial": _ascii_field,
-        "firmware": _ascii_field,
-    }
+    _DECODE: ClassVar[Mapping[str, Callable[[Any], Any]]] = _TEXT_DECODE
+    _ENCODE: ClassVar[Mapping[str, Callable[[Any], Any]]] = _TEXT_ENCODE
     boot_id: int
     serial: str
     firmware: str
