@@ -30,9 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.config.table_map import StatusBit  # noqa: E402
-from bench.emulator.mitm import SerialMitm  # noqa: E402
 from tests.reliability.bench_setup import (  # noqa: E402
-    DEFAULT_TABLE_MAP,
     FAST,
     HEADINGS,
     Background,
@@ -40,10 +38,13 @@ from tests.reliability.bench_setup import (  # noqa: E402
     decoded_capture,
     emulator,
     run_in_process,
+    run_with_unplug,
     signal_child,
     staging_dir,
     start_child,
+    table_map,
     the_report,
+    unit_event,
     wait_for,
     wait_for_measurements,
     write_plan,
@@ -55,35 +56,13 @@ REPEATS = int(os.environ.get("NORTHBENCH_PERF_REPEATS", "3"))
 UNPLUGGED_S = 1.0
 
 
-def event(report: dict, kind: str) -> dict:
-    return next(e for e in report["units"][0]["events"] if e["kind"] == kind)
-
-
 def usb_replug(tmp: Path) -> dict[str, float]:
-    plan = write_plan(tmp / "plan.toml", HEADINGS)
-    out = tmp / "out"
-    replugged: list[float] = []
-    with (
-        emulator([write_profile(tmp / "unit.toml")], power_on=False) as handle,
-        SerialMitm(handle.unit_ports[0], tmp / "ttyUSB0") as mitm,
-    ):
-
-        def pull() -> None:
-            wait_for_measurements(staging_dir(out), 1)
-            mitm.unplug()
-            time.sleep(UNPLUGGED_S)
-            mitm.replug()
-            replugged.append(time.monotonic())
-
-        helper = Background(pull)
-        station = write_station(tmp / "station.toml", handle.table_url, [str(mitm.path)])
-        run_in_process(bench_args(plan, out, "--station", str(station)))
-        helper.join()
-    report, run_dir = the_report(out)
+    _, _, _, replugged = run_with_unplug(tmp, UNPLUGGED_S)
+    report, run_dir = the_report(tmp / "out")
     received = [t for t, way, _ in decoded_capture(run_dir / "capture-slot0.nbcap") if way == "rx"]
     return {
-        "port_back_s": min(t for t in received if t >= replugged[0]) - replugged[0],
-        "recovery_s": event(report, "recovered")["recovery_wall_s"],
+        "port_back_s": min(t for t in received if t >= replugged) - replugged,
+        "recovery_s": unit_event(report, "recovered")["recovery_wall_s"],
     }
 
 
@@ -94,7 +73,7 @@ def unit_reboot(tmp: Path) -> dict[str, float]:
         station = write_station(tmp / "station.toml", handle.table_url, handle.unit_ports)
         run_in_process(bench_args(plan, tmp / "out", "--station", str(station)))
     report, _ = the_report(tmp / "out")
-    return {"recovery_s": event(report, "recovered")["recovery_wall_s"]}
+    return {"recovery_s": unit_event(report, "recovered")["recovery_wall_s"]}
 
 
 def noisy_line(tmp: Path) -> dict[str, float]:
@@ -123,10 +102,7 @@ def sigint_exit(tmp: Path) -> dict[str, float]:
 
 
 def estop_exit(tmp: Path) -> dict[str, float]:
-    slow = tmp / "table.toml"
-    slow.write_text(
-        DEFAULT_TABLE_MAP.read_text().replace("slew_default_dps = 20.0", "slew_default_dps = 2.0")
-    )
+    slow = table_map(tmp, "slew_default_dps = 20.0", "slew_default_dps = 2.0")
     plan = write_plan(tmp / "plan.toml", HEADINGS)
     out = tmp / "out"
     pressed: list[float] = []

@@ -42,21 +42,34 @@ def frame_line(capture: Capture, direction: str, t: float | None, frame: Frame) 
     return line
 
 
-def decode_capture(capture: Capture) -> list[dict[str, Any]]:
-    """Every frame of the capture in the order it was completed, then the counters line."""
+def replay_capture(
+    capture: Capture, *, flush: bool
+) -> tuple[list[tuple[float | None, str, Frame]], dict[str, FrameDecoder]]:
+    """Every frame of the capture as (time, direction, frame), in the order it was completed;
+    and each direction's decoder, whose counters tell what failed to decode.
+
+    `flush`: at the end of the file, a partial frame left over times out, and may uncover
+    frames behind it (they get the time of their direction's last record)."""
     baudrate = int(capture.header.get("baudrate", 115200))
     decoders = {direction: FrameDecoder(baudrate) for direction in capture.directions}
     last_t: dict[str, float | None] = dict.fromkeys(capture.directions)
-    lines = []
+    frames: list[tuple[float | None, str, Frame]] = []
     for record in capture.records:
         now = 0.0 if record.t is None else record.t
         last_t[record.direction] = record.t
         for frame in decoders[record.direction].feed(record.data, now):
-            lines.append(frame_line(capture, record.direction, record.t, frame))
-    # End of file: a partial frame left over times out, and may uncover frames behind it.
-    for direction, decoder in decoders.items():
-        for frame in decoder.flush():
-            lines.append(frame_line(capture, direction, last_t[direction], frame))
+            frames.append((record.t, record.direction, frame))
+    if flush:
+        for direction, decoder in decoders.items():
+            for frame in decoder.flush():
+                frames.append((last_t[direction], direction, frame))
+    return frames, decoders
+
+
+def decode_capture(capture: Capture) -> list[dict[str, Any]]:
+    """Every frame of the capture in the order it was completed, then the counters line."""
+    frames, decoders = replay_capture(capture, flush=True)
+    lines = [frame_line(capture, direction, t, frame) for t, direction, frame in frames]
     lines.append(
         {
             "counters": {d: decoder.counters.as_dict() for d, decoder in decoders.items()},

@@ -19,9 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from bench.cli import main
+from bench.emulator.mitm import SerialMitm
 from bench.emulator.runner import EmulatorHandle, start_emulator
 from bench.report.schema import validate_report
 from protocol.capture import read_capture
+from protocol.decode import replay_capture
 from protocol.frame import Frame, FrameDecoder
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -101,6 +103,15 @@ def write_profile(path: Path, **sections: Mapping[str, Any] | str | float) -> Pa
         else:
             profile[key] = value
     return write_toml(path, profile)
+
+
+def table_map(tmp_path: Path, old: str, new: str) -> Path:
+    """The default map with one piece of its text replaced."""
+    text = DEFAULT_TABLE_MAP.read_text(encoding="utf-8")
+    assert old in text
+    path = tmp_path / "table.toml"
+    path.write_text(text.replace(old, new), encoding="utf-8")
+    return path
 
 
 def write_station(
@@ -255,6 +266,11 @@ def assert_good_unit_passed(code: int, report: Mapping[str, Any]) -> None:
     assert (code, report["verdict"], short) == (0, "pass", [])
 
 
+def unit_event(report: Mapping[str, Any], kind: str, slot: int = 0) -> dict[str, Any]:
+    """The first event of `kind` in the unit's events."""
+    return next(e for e in report["units"][slot]["events"] if e["kind"] == kind)
+
+
 def orientation_indices(report: Mapping[str, Any], slot: int = 0) -> list[int]:
     unit = report["units"][slot]
     return [m["orientation_index"] for m in unit["measurements"] if m["step"] == "orientation"]
@@ -264,13 +280,8 @@ def capture_decoders(path: Path) -> tuple[list[tuple[float, str, Frame]], dict[s
     """Every frame in a capture, each with its arrival time and direction, in time order; and
     the decoder of each direction, whose counters tell what failed to decode."""
     capture = read_capture(path)
-    decoders = {"tx": FrameDecoder(), "rx": FrameDecoder()}
-    frames: list[tuple[float, str, Frame]] = []
-    for record in capture.records:
-        assert record.t is not None
-        for frame in decoders[record.direction].feed(record.data, record.t):
-            frames.append((record.t, record.direction, frame))
-    return frames, decoders
+    assert all(record.t is not None for record in capture.records)  # a capture, not a dump
+    return replay_capture(capture, flush=False)
 
 
 def decoded_capture(path: Path) -> list[tuple[float, str, Frame]]:
@@ -297,3 +308,37 @@ class Background:
         assert not self._thread.is_alive(), "the background helper did not finish"
         if self.error is not None:
             raise self.error
+
+
+def run_with_unplug(
+    tmp_path: Path, replug_after_s: float | None, window_s: float | None = None
+) -> tuple[int, str, float, float | None]:
+    """Run the plan; after the first measurement is journaled, unplug, and replug after
+    `replug_after_s` (None: never). `window_s` is --reconnect-s (None: the bench's default).
+    Exit code, stderr, and when it unplugged and replugged."""
+    plan = write_plan(tmp_path / "plan.toml", HEADINGS)
+    profile = write_profile(tmp_path / "unit.toml")
+    out = tmp_path / "out"
+    times: dict[str, float] = {}
+    with (
+        emulator([profile], power_on=False) as handle,
+        SerialMitm(handle.unit_ports[0], tmp_path / "ttyUSB0") as mitm,
+    ):
+
+        def pull_and_replace() -> None:
+            wait_for_measurements(staging_dir(out), 1)
+            mitm.unplug()
+            times["unplugged"] = time.monotonic()
+            if replug_after_s is not None:
+                time.sleep(replug_after_s)
+                mitm.replug()
+                times["replugged"] = time.monotonic()
+
+        station = write_station(tmp_path / "station.toml", handle.table_url, [str(mitm.path)])
+        helper = Background(pull_and_replace)
+        args = ["--station", str(station)]
+        if window_s is not None:
+            args += ["--reconnect-s", str(window_s)]
+        code, stderr = run_in_process(bench_args(plan, out, *args))
+        helper.join()
+    return code, stderr, times["unplugged"], times.get("replugged")

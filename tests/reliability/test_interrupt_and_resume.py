@@ -18,7 +18,6 @@ import pytest
 
 from bench.config.table_map import Mode, StatusBit
 from tests.reliability.bench_setup import (
-    DEFAULT_TABLE_MAP,
     FAST,
     assert_good_unit_passed,
     bench_args,
@@ -31,6 +30,7 @@ from tests.reliability.bench_setup import (
     signal_child,
     staging_dir,
     start_child,
+    table_map,
     the_report,
     wait_for,
     wait_for_measurements,
@@ -99,10 +99,7 @@ def test_sigterm_during_a_move_stops_the_table_short_of_its_target_and_resume_co
     tmp_path,
 ):
     """Against an emulator that outlives the bench: the unit is where the bench left it."""
-    slow = tmp_path / "slow-table.toml"
-    slow.write_text(
-        DEFAULT_TABLE_MAP.read_text().replace("slew_default_dps = 20.0", "slew_default_dps = 2.0")
-    )
+    slow = table_map(tmp_path, "slew_default_dps = 20.0", "slew_default_dps = 2.0")
     plan = write_plan(tmp_path / "plan.toml", FOUR_HEADINGS)
     out = tmp_path / "out"
     with emulator([write_profile(tmp_path / "unit.toml")], table_map=slow) as handle:

@@ -25,6 +25,7 @@ from tests.reliability.bench_setup import (
     one_line,
     run_in_process,
     staging_dir,
+    table_map,
     the_report,
     wait_for,
     wait_for_measurements,
@@ -35,15 +36,6 @@ from tests.reliability.bench_setup import (
 from tests.reliability.modbus_proxy import ModbusFaultProxy
 
 pytestmark = pytest.mark.e2e
-
-
-def table_map(tmp_path: Path, old: str, new: str) -> Path:
-    """The default map with one piece of its text replaced."""
-    text = DEFAULT_TABLE_MAP.read_text(encoding="utf-8")
-    assert old in text
-    path = tmp_path / "table.toml"
-    path.write_text(text.replace(old, new), encoding="utf-8")
-    return path
 
 
 def run_until_fault(

@@ -8,7 +8,6 @@ the same in this process: it tells when the bench really talked to the unit agai
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import pytest
 
@@ -26,8 +25,10 @@ from tests.reliability.bench_setup import (
     one_line,
     orientation_indices,
     run_in_process,
+    run_with_unplug,
     staging_dir,
     the_report,
+    unit_event,
     wait_for_measurements,
     write_plan,
     write_profile,
@@ -41,39 +42,10 @@ SILENT_S = 2.5  # more than MEASURE's three attempts of about 0.6 s each
 RECONNECT_WINDOW_S = 4.0
 
 
-def run_with_unplug(
-    tmp_path: Path, replug_after_s: float | None, window_s: float = RECONNECT_WINDOW_S
-) -> tuple[int, str, float, float | None]:
-    """Run the plan; after the first measurement is journaled, unplug, and replug after
-    `replug_after_s` (None: never). Exit code, stderr, and when it unplugged and replugged."""
-    plan = write_plan(tmp_path / "plan.toml", HEADINGS)
-    profile = write_profile(tmp_path / "unit.toml")
-    out = tmp_path / "out"
-    times: dict[str, float] = {}
-    with (
-        emulator([profile], power_on=False) as handle,
-        SerialMitm(handle.unit_ports[0], tmp_path / "ttyUSB0") as mitm,
-    ):
-
-        def pull_and_replace() -> None:
-            wait_for_measurements(staging_dir(out), 1)
-            mitm.unplug()
-            times["unplugged"] = time.monotonic()
-            if replug_after_s is not None:
-                time.sleep(replug_after_s)
-                mitm.replug()
-                times["replugged"] = time.monotonic()
-
-        station = write_station(tmp_path / "station.toml", handle.table_url, [str(mitm.path)])
-        helper = Background(pull_and_replace)
-        args = ("--station", str(station), "--reconnect-s", str(window_s))
-        code, stderr = run_in_process(bench_args(plan, out, *args))
-        helper.join()
-    return code, stderr, times["unplugged"], times.get("replugged")
-
-
 def test_an_adapter_back_within_the_window_costs_one_repeated_measurement(tmp_path):
-    code, stderr, unplugged, replugged = run_with_unplug(tmp_path, UNPLUGGED_S)
+    code, stderr, unplugged, replugged = run_with_unplug(
+        tmp_path, UNPLUGGED_S, window_s=RECONNECT_WINDOW_S
+    )
     assert replugged is not None
     report, run_dir = the_report(tmp_path / "out")
     assert report["complete"], stderr
@@ -82,8 +54,8 @@ def test_an_adapter_back_within_the_window_costs_one_repeated_measurement(tmp_pa
     assert sorted(orientation_indices(report)) == list(range(len(HEADINGS)))
     assert {m["measured"]["latitude_deg"] for m in unit["measurements"]} == {STATION_LATITUDE_DEG}
     # Re-identified: the serial is the unit's, and the report says what happened.
-    link = next(e for e in unit["events"] if e["kind"] == "link")
-    recovered = next(e for e in unit["events"] if e["kind"] == "recovered")
+    link = unit_event(report, "link")
+    recovered = unit_event(report, "recovered")
     assert 0 <= link["downtime_wall_s"] <= UNPLUGGED_S + 0.5
     assert link["downtime_wall_s"] <= recovered["recovery_wall_s"] < RECONNECT_WINDOW_S
     # Nothing crossed while unplugged; the first reply after the replug came promptly.
@@ -153,7 +125,7 @@ def test_a_loose_connector_silent_for_seconds_costs_one_repeated_measurement(tmp
     assert sorted(orientation_indices(report)) == list(range(len(HEADINGS)))
     unit = report["units"][0]
     assert {m["measured"]["latitude_deg"] for m in unit["measurements"]} == {STATION_LATITUDE_DEG}
-    link = next(e for e in unit["events"] if e["kind"] == "link")
+    link = unit_event(report, "link")
     assert "no reply" in link["detail"] and 0 < link["downtime_wall_s"] < SILENT_S
     assert any(m["attempts"] == 2 for m in unit["measurements"])
     # The line swallowed commands (the MITM's count): unanswered, timed out and sent again.
