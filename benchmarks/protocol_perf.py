@@ -16,18 +16,18 @@ import json
 import os
 import platform
 import random
-import select
 import statistics
 import sys
-import threading
 import time
-import tty
 from pathlib import Path
 
-from protocol import messages as m
-from protocol.device import DeviceEndpoint
-from protocol.frame import FLAG_EVENT, FLAG_RESP, Frame, FrameDecoder, encode_frame
-from protocol.link import Link
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from protocol import messages as m  # noqa: E402
+from protocol.frame import FLAG_EVENT, FLAG_RESP, Frame, FrameDecoder, encode_frame  # noqa: E402
+from protocol.link import Link  # noqa: E402
+from tests.protocol.pty_unit import PtyUnit  # noqa: E402
 
 STREAM_BYTES = 10_000_000
 GARBAGE_FRACTION = 0.05
@@ -35,7 +35,7 @@ CHUNK_BYTES = 4096
 DECODER_RUNS = 7
 ROUND_TRIPS = 3000
 WARMUP_ROUND_TRIPS = 300
-OUT = Path(__file__).resolve().parent.parent / "reports" / "perf" / "protocol.json"
+OUT = ROOT / "reports" / "perf" / "protocol.json"
 
 STATUS = m.Status(m.State.READY, 0, m.StatusFlags(5), 0x1234, 61000, 10, 31.2, 25.0, 0)
 
@@ -113,25 +113,12 @@ def decoder_throughput(stream: bytes, expected_frames: int) -> dict[str, object]
     }
 
 
-def serve_status(master: int, stop: threading.Event) -> None:
-    """A unit answering every GET_STATUS on the pty's master side."""
-    endpoint = DeviceEndpoint(lambda data: os.write(master, data))
-    while not stop.is_set():
-        if not select.select([master], [], [], 0.05)[0]:
-            continue
-        for command in endpoint.feed(os.read(master, 4096)):
-            endpoint.reply(command, STATUS)
-
-
 def status_round_trip() -> dict[str, object]:
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    stop = threading.Event()
-    unit = threading.Thread(target=serve_status, args=(master, stop), daemon=True)
-    unit.start()
+    # A unit answering every GET_STATUS on the pty's master side.
+    unit = PtyUnit(lambda unit, command: unit.endpoint.reply(command, STATUS))
     times_ms = []
     try:
-        with Link(os.ttyname(slave)) as link:
+        with Link(unit.path) as link:
             for index in range(WARMUP_ROUND_TRIPS + ROUND_TRIPS):
                 started = time.perf_counter()
                 link.request(m.GetStatus())
@@ -139,10 +126,7 @@ def status_round_trip() -> dict[str, object]:
                     times_ms.append((time.perf_counter() - started) * 1e3)
             counters = link.counters()
     finally:
-        stop.set()
-        unit.join(timeout=2)
-        os.close(master)
-        os.close(slave)
+        unit.close()
     deciles = statistics.quantiles(times_ms, n=10)
     return {
         "round_trips": ROUND_TRIPS,

@@ -25,17 +25,22 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.cli import main  # noqa: E402
+from bench.config.plan import load_plan  # noqa: E402
+from bench.config.table_map import load_table_map  # noqa: E402
+from bench.emulator.runner import DEFAULT_TABLE_MAP  # noqa: E402
+from bench.emulator.table import SETTLE_S  # noqa: E402
 from bench.run.orientation_order import move_travel  # noqa: E402
 
-SLEW_DPS = 20.0  # ICD part B default
-IN_POSITION_DWELL_S = 0.5
+# The emulated table's slew: the --emulate station's map is the default one (ICD part B).
+SLEW_DPS = load_table_map(DEFAULT_TABLE_MAP).slew_default_dps
+IN_POSITION_DWELL_S = SETTLE_S
 REPEATS = int(os.environ.get("NORTHBENCH_PERF_REPEATS", "3"))
 
 
 def least_allowed_wall_s(report: dict) -> float:
     """The instrument's and the table's own time for this run, in wall seconds."""
     scale = report["station"]["time_scale"]
-    settle_s = 1.0  # the shipped plans' settle_s
+    settle_s = load_plan(Path(report["plan"]["path"])).settle_s
     unit = report["units"][0]
     instrument_s = unit["time_to_first_north_s"]
     here = {"azimuth_deg": 0.0, "pitch_deg": 0.0, "roll_deg": 0.0}

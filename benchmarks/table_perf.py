@@ -23,13 +23,14 @@ from bench.config.table_map import load_table_map
 from bench.drivers.ratetable import RateTable
 from bench.emulator.clock import InstrumentClock
 from bench.emulator.modbus_server import start_table_server
-from bench.emulator.table import TableSimulator
+from bench.emulator.runner import DEFAULT_TABLE_MAP
+from bench.emulator.table import SETTLE_S, TableSimulator
+from bench.run.orientation_order import move_travel
 
 ROOT = Path(__file__).resolve().parents[1]
 TIME_SCALE = 100.0
 ROUND_TRIPS = 300
 MOVES = [(90.0, 10.0, -5.0), (0.0, 0.0, 0.0), (45.0, 0.0, 0.0), (315.0, -20.0, 20.0)] * 3
-SETTLE_S = 0.5
 
 
 def round_trip_ms(table: RateTable) -> float:
@@ -45,10 +46,8 @@ def move_efficiency(table: RateTable, slew_dps: float) -> tuple[float, float]:
     """Median efficiency and median overhead per move (instrument seconds)."""
     efficiencies, overheads = [], []
     for azimuth, pitch, roll in MOVES:
-        now = table.read_attitude()
-        d_az = abs(azimuth - now.azimuth_deg) % 360.0
-        travel = max(min(d_az, 360.0 - d_az), abs(pitch - now.pitch_deg), abs(roll - now.roll_deg))
-        least = travel / slew_dps + SETTLE_S
+        target = {"azimuth_deg": azimuth, "pitch_deg": pitch, "roll_deg": roll}
+        least = move_travel(target, table.read_attitude()) / slew_dps + SETTLE_S
         start = time.monotonic()
         table.move_to(azimuth, pitch, roll)
         took = (time.monotonic() - start) * TIME_SCALE
@@ -58,7 +57,7 @@ def move_efficiency(table: RateTable, slew_dps: float) -> tuple[float, float]:
 
 
 def main() -> int:
-    table_map = load_table_map(ROOT / "fixtures" / "tables" / "default.toml")
+    table_map = load_table_map(DEFAULT_TABLE_MAP)
     sim = TableSimulator.from_map(InstrumentClock(TIME_SCALE), table_map)
     loop = asyncio.new_event_loop()
     threading.Thread(target=loop.run_forever, daemon=True).start()
