@@ -17,17 +17,20 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from bench.report import printable
+from bench.report import printable_tree
 
 _TAGS_COUNTED = {"failures": "failure", "errors": "error", "skipped": "skipped"}
 
 
 def junit_tree(report: Mapping[str, Any]) -> ET.ElementTree:
     """The report (schema northbench.report/1) as a <testsuites> tree."""
+    # Class names keep only [0-9A-Za-z_] of the plan's name: made from the name as written.
+    plan_as_written = str(report["plan"]["name"])
+    report = printable_tree(dict(report))
     plan = str(report["plan"]["name"])
-    root = ET.Element("testsuites", {"name": printable(f"northbench {plan} {report['run_id']}")})
+    root = ET.Element("testsuites", {"name": f"northbench {plan} {report['run_id']}"})
     for unit in report.get("units", []):
-        root.append(_unit_suite(report, unit, plan))
+        root.append(_unit_suite(report, unit, plan, classname(plan_as_written, unit["slot"])))
     if report.get("error") or report.get("complete") is False:
         root.append(_run_suite(report))
     _count(root, root.findall("testsuite/testcase"))
@@ -66,11 +69,13 @@ def _judged(check: Mapping[str, Any]) -> str:
     return f"value {value}{unit}, limit {check.get('comparison')} {limit}{unit}"
 
 
-def _unit_suite(report: Mapping[str, Any], unit: Mapping[str, Any], plan: str) -> ET.Element:
+def _unit_suite(
+    report: Mapping[str, Any], unit: Mapping[str, Any], plan: str, class_name: str
+) -> ET.Element:
     slot = unit["slot"]
-    suite = ET.Element("testsuite", {"name": printable(f"slot {slot} {unit['serial']}")})
+    suite = ET.Element("testsuite", {"name": f"slot {slot} {unit['serial']}"})
     suite.set("timestamp", _timestamp(report.get("started")))
-    suite.set("hostname", printable(report["station"]["name"]))
+    suite.set("hostname", report["station"]["name"])
     properties = ET.SubElement(suite, "properties")
     for name, value in (
         ("run_id", report["run_id"]),
@@ -84,8 +89,8 @@ def _unit_suite(report: Mapping[str, Any], unit: Mapping[str, Any], plan: str) -
         ("bench_version", report["bench"]["version"]),
         ("git_commit", report["bench"].get("git_commit") or ""),
     ):
-        ET.SubElement(properties, "property", {"name": name, "value": printable(str(value))})
-    cases = [_testcase(check, classname(plan, slot)) for check in unit.get("checks", [])]
+        ET.SubElement(properties, "property", {"name": name, "value": str(value)})
+    cases = [_testcase(check, class_name) for check in unit.get("checks", [])]
     suite.extend(cases)
     _count(suite, cases)
     suite.set("time", _seconds(_unit_seconds(unit)))
@@ -94,11 +99,11 @@ def _unit_suite(report: Mapping[str, Any], unit: Mapping[str, Any], plan: str) -
 
 def _testcase(check: Mapping[str, Any], class_name: str) -> ET.Element:
     # Checks are judged after the measurements, in no time of their own.
-    case = ET.Element("testcase", {"classname": class_name, "name": printable(str(check["name"]))})
+    case = ET.Element("testcase", {"classname": class_name, "name": str(check["name"])})
     case.set("time", "0")
-    outcome, detail = check["outcome"], printable(check.get("detail") or "")
+    outcome, detail = check["outcome"], check.get("detail") or ""
     if outcome == "fail":
-        failure = ET.SubElement(case, "failure", {"message": printable(failure_message(check))})
+        failure = ET.SubElement(case, "failure", {"message": failure_message(check)})
         failure.set("type", "fail")
         failure.text = detail or None
     elif outcome == "error":
@@ -108,9 +113,7 @@ def _testcase(check: Mapping[str, Any], class_name: str) -> ET.Element:
         ET.SubElement(case, "skipped", {"message": detail or "skipped"})
     label = "marginal (accepted, not with confidence)" if outcome == "marginal" else outcome
     summary = f"{label}: {_judged(check)}" if check.get("comparison") else label
-    ET.SubElement(case, "system-out").text = printable(
-        f"{summary}. {detail}" if detail else summary
-    )
+    ET.SubElement(case, "system-out").text = f"{summary}. {detail}" if detail else summary
     return case
 
 
@@ -118,7 +121,7 @@ def _run_suite(report: Mapping[str, Any]) -> ET.Element:
     suite = ET.Element("testsuite", {"name": "run", "timestamp": _timestamp(report.get("started"))})
     case = ET.SubElement(suite, "testcase", {"classname": "northbench.run", "name": "completes"})
     case.set("time", _seconds(report.get("wall_s")))
-    message = printable(str(report.get("error") or "the run did not complete"))
+    message = str(report.get("error") or "the run did not complete")
     ET.SubElement(case, "error", {"message": message, "type": "error"})
     _count(suite, [case])
     suite.set("time", _seconds(report.get("wall_s")))
