@@ -24,7 +24,7 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 from urllib.parse import urlsplit
 
 from bench.errors import BadInput
@@ -32,7 +32,7 @@ from bench.run.observer import Record, RunObserver
 from protocol.messages import SENSOR_CHANNELS
 
 Mode = Literal["file", "spawn", "connect", "off"]
-MODES: tuple[str, ...] = ("file", "spawn", "connect", "off")
+MODES: tuple[str, ...] = get_args(Mode)
 APPLICATION_ID = "northbench"
 DEFAULT_VIEWER_PORT = 9876
 DEFAULT_VIEWER_URL = f"rerun+http://127.0.0.1:{DEFAULT_VIEWER_PORT}/proxy"
@@ -257,7 +257,10 @@ class RerunRecorder(RunObserver):
         base = f"units/{slot}/samples/result_{result_id}/p{position}"
         for key in SENSOR_CHANNELS:
             path = f"{base}/{key}"
-            self._style(path, rr.SeriesLines(names=f"result {result_id} position {position} {key}"))
+            if path not in self._styled:  # a series' name is static: logged once
+                self._styled.add(path)
+                name = f"result {result_id} position {position} {key}"
+                self._rec.log(path, rr.SeriesLines(names=name), static=True)
             self._rec.send_columns(
                 path,
                 indexes=[rr.TimeColumn("sample", sequence=numbers)],
@@ -311,11 +314,6 @@ class RerunRecorder(RunObserver):
         self._at(t_s, index)
         path = "run/log" if slot is None else f"units/{slot}/log"
         self._rec.log(path, rr.TextLog(text, level=level))
-
-    def _style(self, path: str, style: Any) -> None:
-        if path not in self._styled:
-            self._styled.add(path)
-            self._rec.log(path, style, static=True)
 
     def _ensure_slot(self, slot: int) -> None:
         """The static parts of a slot: series names and colours, its place in the 3D view."""

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-SCHEMA = "northbench.report/1"
+from bench.report.schema import SCHEMA_ID
 
 
 @dataclass
@@ -108,7 +108,7 @@ class RunState:
 
     def report(self) -> dict[str, Any]:
         return {
-            "schema": SCHEMA,
+            "schema": SCHEMA_ID,
             **self.header,
             "verdict": self.verdict,
             "complete": self.complete,
