@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import Any, ClassVar, Self
 
+from protocol.crc import crc32
 from protocol.frame import Frame
 
 SERIAL_SIZE = 16  # serial and firmware strings, ASCII, NUL-padded
@@ -263,6 +264,11 @@ class SetCal(Packed):
     _LAYOUT: ClassVar[struct.Struct] = struct.Struct("<dd")
     eta_deg: float
     mu_deg: float
+
+
+def calibration_crc(eta_deg: float, mu_deg: float) -> int:
+    """ICD A.3: CAL's crc32, over the 16 stored bytes `<dd` (SET_CAL's payload)."""
+    return crc32(SetCal(eta_deg, mu_deg).encode())
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,9 +14,7 @@ GET_RESULT), so a noisy line costs time, never the run.
 
 from __future__ import annotations
 
-import struct
 import time
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -110,11 +108,6 @@ def self_test_dict(report: m.SelfTestReport) -> dict[str, Any]:
     return {"passed": bool(report.passed), "faults": fields["faults"]}
 
 
-def stored_calibration_crc(eta_deg: float, mu_deg: float) -> int:
-    """ICD A.3: the unit's crc32 over the 16 stored bytes `<dd`."""
-    return zlib.crc32(struct.pack("<dd", eta_deg, mu_deg))
-
-
 def _state_name(state: m.State | int) -> str:
     return state.name if isinstance(state, m.State) else str(state)
 
@@ -131,12 +124,10 @@ class NorthFinder:
         self,
         link: Link,
         *,
-        slot: int,
         time_scale: float,
         opener: PortOpener | None = None,
         reconnect_s: float = RECONNECT_WINDOW_S,
     ):
-        self.slot = slot
         self.time_scale = time_scale
         self.capabilities = m.Capabilities(0)
         self.notify: Notify = lambda level, text: None
@@ -488,7 +479,7 @@ class NorthFinder:
         """SET_CAL, read back with GET_CAL; both must hold the values and the right crc32."""
         written = self._exchange(m.SetCal(eta_deg, mu_deg)).reply
         read_back = self._exchange(m.GetCal()).reply
-        expected_crc = stored_calibration_crc(eta_deg, mu_deg)
+        expected_crc = m.calibration_crc(eta_deg, mu_deg)
         for name, reply in (("SET_CAL", written), ("GET_CAL", read_back)):
             if (reply.eta_deg, reply.mu_deg, reply.crc32) != (eta_deg, mu_deg, expected_crc):
                 raise RunAborted(
@@ -577,12 +568,10 @@ def open_unit(
     """Open the unit's link, locked, with a capture of every byte in `capture_dir`; after a
     loss the port is reopened at its path or at `reconnect_port`."""
     capture = CaptureWriter(fresh_capture_path(capture_dir, slot))
-    opener = PortOpener(port, baudrate, slot=slot, capture=capture, alternate=reconnect_port)
+    opener = PortOpener(port, baudrate, capture=capture, alternate=reconnect_port)
     try:
         link = opener()
     except LinkError as exc:
         capture.close()
         raise UnitLost(f"slot {slot}: {exc}") from None
-    return NorthFinder(
-        link, slot=slot, time_scale=time_scale, opener=opener, reconnect_s=reconnect_s
-    )
+    return NorthFinder(link, time_scale=time_scale, opener=opener, reconnect_s=reconnect_s)

@@ -24,7 +24,6 @@ class PortOpener:
         port: str,
         baudrate: int,
         *,
-        slot: int,
         capture: CaptureWriter,
         alternate: str | None = None,
     ):
@@ -33,7 +32,6 @@ class PortOpener:
         # whenever the port itself cannot be opened.
         self.alternate = alternate
         self.baudrate = baudrate
-        self.slot = slot
         self.capture = capture
         self._lock_fd: int | None = None
         # close() may come from the run's thread while a unit thread is reopening the port.

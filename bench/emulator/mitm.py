@@ -50,6 +50,7 @@ from typing import Any, Literal, TypeVar
 import numpy as np
 import serial
 
+from bench.emulator import line_faults
 from protocol.closing import Closing
 
 Direction = Literal["to_bench", "to_unit"]
@@ -103,16 +104,13 @@ class _Lane:
     def accept(self, data: bytes, now: float) -> None:
         faults, counts = self.faults, self.counters
         counts.bytes_in += len(data)
-        octets = np.frombuffer(data, dtype=np.uint8)
-        if faults.drop_rate:
-            kept = self.rng.random(len(octets)) >= faults.drop_rate
-            counts.bytes_dropped += int(len(octets) - kept.sum())
-            octets = octets[kept]
-        if faults.bit_error_rate and len(octets):
-            flips = self.rng.random((len(octets), 8)) < faults.bit_error_rate
-            counts.bits_flipped += int(flips.sum())
-            counts.bytes_corrupted += int(flips.any(axis=1).sum())
-            octets = octets ^ np.packbits(flips, axis=1).ravel()
+        octets = line_faults.drop_bytes(
+            np.frombuffer(data, dtype=np.uint8), faults.drop_rate, self.rng
+        )
+        counts.bytes_dropped += len(data) - len(octets)
+        octets, flips = line_faults.flip_bits(octets, faults.bit_error_rate, self.rng)
+        counts.bits_flipped += int(flips.sum())
+        counts.bytes_corrupted += int(flips.any(axis=1).sum())
         if not len(octets):
             return
         due = now + faults.delay_s
@@ -351,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     _faults_options(parser, "to_bench", "what the unit sends")
     _faults_options(parser, "to_unit", "what the bench sends")
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
     try:
         faults = {direction: _faults_from(args, direction) for direction in DIRECTIONS}
         mitm = SerialMitm(args.device, args.link, baudrate=args.baudrate, seed=args.seed, **faults)

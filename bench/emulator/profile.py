@@ -25,6 +25,10 @@ Positive = Annotated[float, Field(gt=0.0)]
 # ICD A.3: MEASURE's sample time per position, 0 meaning this default.
 SAMPLE_MS_MIN = 1000
 SAMPLE_MS_MAX = 600_000
+# ICD A.3: SET_LATITUDE's and SET_CAL's ranges, each -limit..limit.
+LATITUDE_LIMIT_DEG = 80.0
+CAL_ETA_LIMIT_DEG = 1.0
+CAL_MU_LIMIT_DEG = 5.0
 
 
 def _ascii_field(value: str, size: int = 16) -> str:
@@ -74,8 +78,8 @@ class SensorSection(StrictModel):
 class CalibrationSection(StrictModel):
     """What the non-volatile memory holds at the emulator's start (SET_CAL's ranges)."""
 
-    eta_deg: Annotated[float, Field(ge=-1.0, le=1.0)] = 0.0
-    mu_deg: Annotated[float, Field(ge=-5.0, le=5.0)] = 0.0
+    eta_deg: Annotated[float, Field(ge=-CAL_ETA_LIMIT_DEG, le=CAL_ETA_LIMIT_DEG)] = 0.0
+    mu_deg: Annotated[float, Field(ge=-CAL_MU_LIMIT_DEG, le=CAL_MU_LIMIT_DEG)] = 0.0
 
 
 class TimingSection(StrictModel):
@@ -145,7 +149,9 @@ class UnitProfile(StrictModel):
     serial: str = "NF-0001"
     firmware: str = "1.0.0"
     # The panel dial's latitude setting; None: set to the station's true latitude.
-    dial_latitude_deg: Annotated[float, Field(ge=-80.0, le=80.0)] | None = None
+    dial_latitude_deg: (
+        Annotated[float, Field(ge=-LATITUDE_LIMIT_DEG, le=LATITUDE_LIMIT_DEG)] | None
+    ) = None
     # How the unit sits on its table slot, turned about the platform's z axis.
     slot_offset_deg: float = 0.0
     capabilities: CapabilitiesSection = CapabilitiesSection()

@@ -32,9 +32,7 @@ import asyncio
 import dataclasses
 import math
 import os
-import struct
 import tty
-import zlib
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -44,13 +42,21 @@ from typing import ClassVar
 import numpy as np
 
 from bench.attitude import case_attitude
-from bench.emulator import physics
+from bench.emulator import line_faults, physics
 from bench.emulator.clock import InstrumentClock
-from bench.emulator.profile import SAMPLE_MS_MAX, SAMPLE_MS_MIN, UnitProfile
+from bench.emulator.profile import (
+    CAL_ETA_LIMIT_DEG,
+    CAL_MU_LIMIT_DEG,
+    LATITUDE_LIMIT_DEG,
+    SAMPLE_MS_MAX,
+    SAMPLE_MS_MIN,
+    UnitProfile,
+)
 from bench.emulator.table import TableSimulator
 from bench.model import UnitParams
 from protocol.device import DeviceEndpoint, IncomingCommand
 from protocol.messages import (
+    SAMPLES_MAX,
     Abort,
     Accepted,
     Cal,
@@ -90,17 +96,13 @@ from protocol.messages import (
     StateChange,
     Status,
     StatusFlags,
+    calibration_crc,
 )
 
 PROTOCOL_VERSION = 1
-LATITUDE_LIMIT_DEG = 80.0
-CAL_ETA_LIMIT_DEG = 1.0
-CAL_MU_LIMIT_DEG = 5.0
-SAMPLES_PER_REPLY_MAX = 60
 RESULTS_KEPT = 64  # results the unit's RAM holds for GET_RAW / GET_SAMPLES
 OUTPUT_BUFFER_MAX = 1 << 20  # bytes queued for a host that does not read; beyond: lost
 _U32 = 1 << 32
-_CAL_LAYOUT = struct.Struct("<dd")
 
 # Random streams of one unit, each its own child of the unit's seed (see `EmulatedUnit`):
 # separate streams keep each one's draws independent of how the others interleave.
@@ -121,7 +123,6 @@ class _Measurement:
     sample_ms: int
     started: float  # instrument time SAMPLING_A began
     params: UnitParams
-    drift_change_dph: tuple[float, float]
     rng: np.random.Generator
     positions: list[physics.PositionData] = field(default_factory=list)
     window_b_start: float = math.nan
@@ -129,16 +130,6 @@ class _Measurement:
     @property
     def sample_s(self) -> float:
         return self.sample_ms / 1000.0
-
-
-@dataclass(frozen=True)
-class MeasurementTruth:
-    """What the emulator knows of one result that the unit does not (for tests)."""
-
-    result_id: int
-    case_attitude_deg: tuple[float, float, float]  # at the start of SAMPLING_A
-    moved: bool
-    drift_change_dph: tuple[float, float]  # this measurement's random part
 
 
 @dataclass(frozen=True)
@@ -212,7 +203,6 @@ class EmulatedUnit:
         # Non-volatile memory: survives RESET and power cycles.
         self._cal = (profile.calibration.eta_deg, profile.calibration.mu_deg)
         self._next_result_id = 1
-        self.truth: dict[int, MeasurementTruth] = {}
         self.boots = 0
 
         # Volatile state, set at every boot.
@@ -429,16 +419,15 @@ class EmulatedUnit:
         rate = self.profile.faults.rx_drop_rate
         if not rate or not data:
             return data
-        keep = self._rx_rng.random(len(data)) >= rate
-        return np.frombuffer(data, dtype=np.uint8)[keep].tobytes()
+        octets = np.frombuffer(data, dtype=np.uint8)
+        return line_faults.drop_bytes(octets, rate, self._rx_rng).tobytes()
 
     def _transmit(self, data: bytes) -> None:
         """DeviceEndpoint's write: line faults, then the pty (never blocking the loop)."""
         rate = self.profile.faults.tx_bit_error_rate
         if rate and data:
-            flips = self._tx_rng.random((len(data), 8)) < rate
-            mask = np.packbits(flips, axis=1).ravel()
-            data = (np.frombuffer(data, dtype=np.uint8) ^ mask).tobytes()
+            octets = np.frombuffer(data, dtype=np.uint8)
+            data = line_faults.flip_bits(octets, rate, self._tx_rng)[0].tobytes()
         if len(self._out) + len(data) <= OUTPUT_BUFFER_MAX:
             self._out += data
         self._flush()
@@ -588,8 +577,8 @@ class EmulatedUnit:
         data = positions[request.position].samples
         if request.offset >= len(data):
             raise _Refused(NakCode.PARAM_RANGE, f"offset past the {len(data)} samples", 2)
-        if request.count > SAMPLES_PER_REPLY_MAX:
-            raise _Refused(NakCode.PARAM_RANGE, f"count above {SAMPLES_PER_REPLY_MAX}", 3)
+        if request.count > SAMPLES_MAX:
+            raise _Refused(NakCode.PARAM_RANGE, f"count above {SAMPLES_MAX}", 3)
         rows = data[request.offset : request.offset + request.count]
         samples = tuple(Sample(*(float(v) for v in row)) for row in rows)
         return Samples(result_id, request.position, request.offset, len(samples), samples)
@@ -610,8 +599,7 @@ class EmulatedUnit:
         return self._cal_reply()
 
     def _cal_reply(self) -> Cal:
-        stored = _CAL_LAYOUT.pack(*self._cal)
-        return Cal(*self._cal, zlib.crc32(stored))
+        return Cal(*self._cal, calibration_crc(*self._cal))
 
     def _abort(self, command: IncomingCommand, t: float, idle_s: float) -> None:
         self._endpoint.reply(command, Empty())
@@ -653,9 +641,7 @@ class EmulatedUnit:
         drift_change = physics.draw_drift_change(self.profile, rng)
         count = physics.samples_per_position(sample_ms)
         params = self.profile.unit_params(float(count), drift_change)
-        self._measurement = _Measurement(
-            result_id, ref, auto, sample_ms, t, params, drift_change, rng
-        )
+        self._measurement = _Measurement(result_id, ref, auto, sample_ms, t, params, rng)
         self._begin(_Operation.MEASUREMENT, ref, t, self._measurement_length_s(sample_ms))
         self._set_state(State.SAMPLING_A, t)
         self._at(t + sample_ms / 1000.0, self._end_window_a)
@@ -715,11 +701,6 @@ class EmulatedUnit:
             _u32((t - m.started) * 1000.0),
             flags,
             answer.sigma_deg,
-        )
-        start = self._table.attitude_at(m.started)
-        case = case_attitude(*start, self.north_offset_deg, self.slot_offset_deg)
-        self.truth[m.result_id] = MeasurementTruth(
-            m.result_id, tuple(float(v) for v in case), moved, m.drift_change_dph
         )
         self._publish(result, positions, t)
 
