@@ -83,9 +83,9 @@ class TableStatus:
 
 
 def _runs(fields: dict[str, Register]) -> list[list[tuple[str, Register]]]:
-    """Registers grouped into runs of adjacent addresses, each readable in one request.
+    """Registers grouped into runs of adjacent addresses, each read or written in one request.
 
-    Gaps are never read across: a table may refuse an address its map does not list.
+    Gaps are never crossed: a table may refuse an address its map does not list.
     """
     runs: list[list[tuple[str, Register]]] = []
     for name, reg in sorted(fields.items(), key=lambda item: item[1].address):
@@ -307,25 +307,17 @@ class RateTable(Closing):
     def _write_holding(self, values: dict[str, float]) -> None:
         """Write named holding registers, one request per run of adjacent addresses."""
         fields = self._map.holding.fields
-        words: dict[int, int] = {}
-        for name, value in values.items():
-            reg = fields[name]
-            words.update(zip(reg.addresses, reg.encode(value), strict=True))
-        run: list[int] = []
-        for address in sorted(words):
-            if run and address != run[-1] + 1:
-                self._write_run(run, words)
-                run = []
-            run.append(address)
-        self._write_run(run, words)
-
-    def _write_run(self, addresses: list[int], words: dict[int, int]) -> None:
-        first, data = addresses[0], [words[a] for a in addresses]
-        if len(data) == 1:
-            self._request(f"write holding {first}", self._client.write_register, first, data[0])
-        else:
-            what = f"write holding {first}..{addresses[-1]}"
-            self._request(what, self._client.write_registers, first, data)
+        # Every value is encoded before the first write: one that does not fit writes nothing.
+        words = {name: fields[name].encode(value) for name, value in values.items()}
+        for run in _runs({name: fields[name] for name in values}):
+            first, last = run[0][1].address, run[-1][1].addresses[-1]
+            data = [word for name, _ in run for word in words[name]]
+            if len(data) == 1:
+                what = f"write holding {first}"
+                self._request(what, self._client.write_register, first, data[0])
+            else:
+                what = f"write holding {first}..{last}"
+                self._request(what, self._client.write_registers, first, data)
 
     def _read_holding(self, name: str) -> float:
         reg = self._map.holding.fields[name]
