@@ -10,7 +10,6 @@ targets. Registers, coils and values outside the map are refused with a Modbus e
 from __future__ import annotations
 
 import asyncio
-import math
 import os
 import tty
 from collections.abc import Callable
@@ -23,7 +22,7 @@ from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 from bench.config.table_map import Command, Mode, Register, TableMap
-from bench.emulator.table import TableSimulator
+from bench.emulator.table import TableSimulator, valid_slew
 
 _COIL_FUNCTIONS = (1, 5, 15)
 _DISCRETE_INPUT_FUNCTIONS = (2,)
@@ -147,7 +146,7 @@ class TableRegisters:
                     return ExcCodes.ILLEGAL_VALUE
                 changes.append(partial(self._sim.set_mode, Mode(mode)))
             elif name == "slew_dps":
-                if not (math.isfinite(value) and value > 0.0):
+                if not valid_slew(value):
                     return ExcCodes.ILLEGAL_VALUE
                 changes.append(partial(self._sim.set_slew, float(value)))
             elif name == "rate_dps":

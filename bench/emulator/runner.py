@@ -183,15 +183,16 @@ def start_emulator(
     if table not in ("tcp", "rtu"):
         raise BadInput(f"table must be 'tcp' or 'rtu', not {table!r}")
     layout = table_map if isinstance(table_map, TableMap) else load_table_map(Path(table_map))
-    per_slot = layout.coils is not None and layout.coils.per_slot
-    coils = len(layout.coils.addresses) if layout.coils else 1
-    if per_slot and coils < count:
-        raise BadInput(f"the table map has {coils} dut_power coils for {count} units")
     if not time_scale > 0:
         raise BadInput(f"time scale must be positive, not {time_scale!r}")
-
+    # Nothing runs yet: the simulator only holds state, and it knows its coil count.
     clock = InstrumentClock(time_scale)
     simulator = TableSimulator.from_map(clock, layout)
+    per_slot = layout.coils is not None and layout.coils.per_slot
+    coils = simulator.power_coils
+    if per_slot and coils < count:
+        raise BadInput(f"the table map has {coils} dut_power coils for {count} units")
+
     unit_seeds = np.random.SeedSequence(seed).spawn(count)
     serials = _serials(chosen)
 

@@ -49,6 +49,11 @@ ICD_SLEW_DPS = 20.0
 PowerListener = Callable[[int, bool], None]
 
 
+def valid_slew(slew_dps: float) -> bool:
+    """Positive and finite: a slew `set_slew` takes and the Modbus server accepts."""
+    return math.isfinite(slew_dps) and slew_dps > 0.0
+
+
 @dataclass(frozen=True)
 class _AxisMotion:
     """Constant velocity from `start_deg` for `duration_s`, then hold at `end_deg`."""
@@ -208,7 +213,7 @@ class TableSimulator:
 
     def set_slew(self, slew_dps: float) -> None:
         """ValueError unless positive and finite: a table cannot be told to move at 0."""
-        if not (math.isfinite(slew_dps) and slew_dps > 0.0):
+        if not valid_slew(slew_dps):
             raise ValueError(f"slew must be positive and finite, not {slew_dps!r}")
         with self._lock:
             self._slew_dps = slew_dps
