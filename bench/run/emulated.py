@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from bench.config.station import Station
@@ -13,8 +12,6 @@ if TYPE_CHECKING:
     from bench.emulator.runner import EmulatorHandle
     from bench.run.session import RunOptions
 
-FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
-
 
 @contextlib.contextmanager
 def started_emulator(options: RunOptions, station: Station) -> Iterator[EmulatorHandle]:
@@ -22,7 +19,7 @@ def started_emulator(options: RunOptions, station: Station) -> Iterator[Emulator
     from bench.emulator.runner import start_emulator
 
     handle = start_emulator(
-        profiles=options.profiles or [FIXTURES / "units" / "good.toml"],
+        profiles=options.profiles or None,  # None: the emulator's default profile
         units=options.units,
         time_scale=station.time_scale,
         seed=options.seed,
