@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 
 from bench.emulator.mitm import LaneCounters, LineFaults, SerialMitm
+from protocol.messages import MsgId, decode_message
 from tests.reliability.bench_setup import (
     LIMITS,
     STATION_LATITUDE_DEG,
@@ -169,21 +170,31 @@ def test_the_counters_show_every_error_the_line_made(plan, clean, tmp_path):
     assert link["retransmissions"] == sent_again > clean["units"][0]["link"]["retransmissions"]
 
 
-def test_a_long_slow_cable_is_waited_for(clean, tmp_path):
+def test_a_long_slow_cable_is_waited_for(tmp_path):
     """0.25..0.35 s each way (at this time scale, minutes of instrument time): round trips
     longer than one attempt's wait, so the unit's replays (A.2) and the late originals both
     arrive; one is taken, the other matches nothing (as does RESET's late reply, which the
-    bench stops waiting for: the HELLO is its answer)."""
+    bench stops waiting for: the HELLO is its answer).
+
+    The truth is the unit's own RESULTs as they reached the bench, not the clean run's: the
+    power-up boot finishes its automatic measurement before its HELLO is through the cable,
+    so this run's result ids (and with them the noise drawn) are one ahead of a clean run's.
+    """
     steps = ["power_on", "orientations"]
     # One orientation: the RMS's 90 % upper bound is 8 times its one error (chi-square with
     # one degree of freedom), so the RMS limit is 8 times that of the longer plans.
     limits = {**LIMITS, "azimuth_rms_deg": 8 * LIMITS["azimuth_rms_deg"]}
     plan = write_plan(tmp_path / "one.toml", [{"azimuth_deg": 0}], steps=steps, limits=limits)
     late = LineFaults(delay_s=0.25, jitter_s=0.1)
-    code, report, _, _ = run_bench(
+    code, report, run_dir, _ = run_bench(
         tmp_path, plan, write_profile(tmp_path / "unit.toml"), late, late
     )
-    assert results(report) == results(clean)[:1]
+    frames, _ = capture_decoders(run_dir / "capture-slot0.nbcap")
+    results_ids = (MsgId.RESULT, MsgId.GET_RESULT)  # the event, or the reply that fetched it
+    received = [decode_message(f) for _, d, f in frames if d == "rx" and f.msg_id in results_ids]
+    unit_sent = {result.result_id: result.azimuth_deg for result in received}
+    [(orientation, result_id, azimuth)] = results(report)
+    assert orientation == 0 and azimuth == unit_sent[result_id]
     assert_good_unit_passed(code, report)
     link = report["units"][0]["link"]
     assert decoder_failures(report) == 0
