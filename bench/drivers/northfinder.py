@@ -290,12 +290,17 @@ class NorthFinder:
         self.capabilities = info.capabilities
         return info
 
-    def power_on(self, latitude_deg: float) -> PowerOnOutcome:
+    def power_on(self, latitude_deg: float, *, booting_since: int | None = None) -> PowerOnOutcome:
         """RESET, then A.5 to the first north.
 
         The latitude goes in during spin-up, as an operator would dial it; the time to first
-        north runs from HELLO to the automatic RESULT, in instrument time.
+        north runs from HELLO to the automatic RESULT, in instrument time. `booting_since`:
+        the unit was just powered, so first its HELLO is awaited (an event cursor from before
+        the power came): a command sent while it boots is lost, and its retry waits out a
+        timeout in which the unit may already start its automatic measurement.
         """
+        if booting_since is not None:
+            self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, booting_since)
         hello, hello_at, cursor = self._reset()
         self.boot_id = hello.boot_id
         self.set_latitude(latitude_deg)

@@ -167,31 +167,44 @@ class Sequencer:
         first = self.first_orientation()
         if first is not None:
             self.move(first)
-        if self.power_control:
-            self.table.set_unit_power(True)
+        booting = self.switch_unit_power_on() if self.power_control else {}
         try:
-            self.each_unit(self._power_on_unit)
+            self.each_unit(lambda session: self._power_on_unit(session, booting))
         except UnitLost as silent:
             if not self.power_control:
                 raise
             # A unit that powered itself off (30 idle minutes, A.5) answers nothing until
             # its power is cycled; every unit is being reset here, so the shared coil may go.
-            self.cycle_unit_power(str(silent))
+            booting = self.cycle_unit_power(str(silent))
             self.each_unit(
-                self._power_on_unit, [s for s in self.sessions if not self.powered_on(s)]
+                lambda session: self._power_on_unit(session, booting),
+                [s for s in self.sessions if not self.powered_on(s)],
             )
 
-    def cycle_unit_power(self, why: str) -> None:
-        """Off, a pause the units' supplies need, on: a real power-up with a new BOOT_ID."""
+    def switch_unit_power_on(self) -> dict[int, int]:
+        """Power every unit; returns, for each slot whose power was off, its link's event
+        cursor from before: that unit boots now, and hears nothing until its HELLO."""
+        off = [s for s in self.sessions if not self.table.unit_power(s.slot)]
+        booting = {s.slot: s.driver.link.event_cursor() for s in off}
+        self.table.set_unit_power(True)
+        return booting
+
+    def cycle_unit_power(self, why: str) -> dict[int, int]:
+        """Off, a pause the units' supplies need, on: a real power-up with a new BOOT_ID.
+        Returns each slot's event cursor from before the power came back."""
         self.timeline(f"unit power cycled through the table's coil: {why}")
         self.table.set_unit_power(False)
         time.sleep(POWER_OFF_PAUSE_S / self.time_scale)
-        self.table.set_unit_power(True)
+        return self.switch_unit_power_on()
 
-    def _power_on_unit(self, session: UnitSession) -> None:
+    def _power_on_unit(self, session: UnitSession, booting: Mapping[int, int]) -> None:
         slot = session.slot
+        since = booting.get(slot)
         outcome, _ = self.through_lost_operations(
-            session, "power-on", lambda: session.driver.power_on(self.latitude_deg), recover=False
+            session,
+            "power-on",
+            lambda: session.driver.power_on(self.latitude_deg, booting_since=since),
+            recover=False,
         )
         self.note_boot(slot, outcome.hello.boot_id)
         self.record(

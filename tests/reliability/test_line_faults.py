@@ -120,8 +120,15 @@ def clean(plan: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any
     folder = tmp_path_factory.mktemp("clean")
     code, report, run_dir, _ = run_bench(folder, plan, write_profile(folder / "clean.toml"))
     assert_good_unit_passed(code, report)
-    # Nothing fails to decode; what is sent again (to the unit not yet powered) is counted.
+    # Nothing fails to decode; whatever is sent again is counted.
     assert line_as_captured(run_dir) == (0, report["units"][0]["link"]["retransmissions"])
+    # The bench powered the unit: it spoke only after the unit's HELLO. A command sent while
+    # the unit boots is lost, and the wait for its retry lets the power-up boot start its
+    # automatic measurement, which takes a result id and shifts every later result's noise.
+    frames, _ = capture_decoders(run_dir / "capture-slot0.nbcap")
+    first_hello = next(t for t, d, frame in frames if d == "rx" and frame.msg_id == MsgId.HELLO)
+    first_command = next(t for t, d, _ in frames if d == "tx")
+    assert first_command > first_hello
     return report
 
 
