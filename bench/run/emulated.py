@@ -7,6 +7,7 @@ from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from bench.config.station import Station
+from bench.config.table_map import TableMap
 
 if TYPE_CHECKING:
     from bench.emulator.runner import EmulatorHandle
@@ -14,8 +15,11 @@ if TYPE_CHECKING:
 
 
 @contextlib.contextmanager
-def started_emulator(options: RunOptions, station: Station) -> Iterator[EmulatorHandle]:
-    """The in-process emulator for this station: its table map, latitude and north offset."""
+def started_emulator(
+    options: RunOptions, station: Station, table_map: TableMap | None = None
+) -> Iterator[EmulatorHandle]:
+    """The in-process emulator for this station: its table map (`table_map` if the caller
+    has read it already), latitude and north offset."""
     from bench.emulator.runner import start_emulator
 
     handle = start_emulator(
@@ -25,7 +29,7 @@ def started_emulator(options: RunOptions, station: Station) -> Iterator[Emulator
         seed=options.seed,
         north_offset_deg=station.table.north_offset_deg,
         latitude_deg=station.latitude_deg,
-        table_map=station.table.map,
+        table_map=table_map or station.table.map,
     )
     try:
         yield handle
@@ -46,13 +50,14 @@ def pointed_at(station: Station, handle: EmulatorHandle) -> Station:
 
 
 @contextlib.contextmanager
-def emulator_for(options: RunOptions, station: Station) -> Iterator[Station]:
+def emulator_for(options: RunOptions, station: Station, table_map: TableMap) -> Iterator[Station]:
     """With --emulate, the station points at the emulator: the one given in the options
-    (kept running, so a unit keeps what a previous session wrote to it) or a new one."""
+    (kept running, so a unit keeps what a previous session wrote to it) or a new one on
+    `table_map`, the station's map as the bench read it."""
     if not options.emulate:
         yield station
     elif options.emulator is not None:
         yield pointed_at(station, options.emulator)
     else:
-        with started_emulator(options, station) as handle:
+        with started_emulator(options, station, table_map) as handle:
             yield pointed_at(station, handle)

@@ -189,7 +189,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     table_map = load_table_map(station.table.map)
     check_plan_fits_table(plan, options.plan_path, table_map)
 
-    with stop_signals_raise() as signals, emulator_for(options, station) as station:
+    with stop_signals_raise() as signals, emulator_for(options, station, table_map) as station:
         run_id = resume_state.header["run_id"] if resume_state else new_run_id()
         staging = options.resume or options.out_dir / STAGING / run_id
         _make_run_dir(staging)
