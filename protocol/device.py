@@ -46,6 +46,8 @@ class DeviceEndpoint:
         self._write = write
         self._lock = threading.Lock()
         self.ignored_frames = 0  # RESP/EVENT frames and SEQ 0 commands (A.6)
+        # Command frames taken (retransmissions and unknown ones too): the host spoke.
+        self.command_frames = 0
         self.replays = 0  # retransmissions answered from the replay memory
         self._boot()
 
@@ -76,6 +78,7 @@ class DeviceEndpoint:
         if not frame.is_command or frame.seq == 0:
             self.ignored_frames += 1
             return None
+        self.command_frames += 1
         with self._lock:
             # Same SEQ and identical bytes: a retransmission. Frames compare field by field, and
             # an accepted frame's fields determine its bytes, so equality is byte identity.

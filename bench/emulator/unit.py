@@ -404,10 +404,9 @@ class EmulatedUnit:
         data = self._drop_received(data)
         now = self._clock.now()
         idle_before_s = self._idle_s(now)
-        before = (self._endpoint.decoder.counters.frames, self._endpoint.ignored_frames)
+        commands_before = self._endpoint.command_frames
         commands = self._endpoint.feed(data, self._loop.time())
-        after = (self._endpoint.decoder.counters.frames, self._endpoint.ignored_frames)
-        if after[0] - before[0] > after[1] - before[1] and self._operation is None:
+        if self._endpoint.command_frames > commands_before and self._operation is None:
             self._touch_idle(now)  # a command arrived (retransmissions and unknown ones too)
         for command in commands:
             if not self._listening:
