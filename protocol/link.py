@@ -47,6 +47,7 @@ from protocol.messages import (
     Packed,
     Status,
     decode_message,
+    enum_name,
 )
 
 log = logging.getLogger(__name__)
@@ -81,9 +82,9 @@ class NakError(LinkError):
     """The unit refused the command; `nak` says why."""
 
     def __init__(self, nak: Nak, command: Packed):
-        code = getattr(nak.code, "name", nak.code)
         super().__init__(
-            f"{type(command).__name__} refused: NAK {code}, detail {nak.detail}, {nak.text!r}"
+            f"{type(command).__name__} refused: NAK {enum_name(nak.code)}, detail {nak.detail}, "
+            f"{nak.text!r}"
         )
         self.nak = nak
         self.command = command

@@ -609,6 +609,11 @@ def decode_message(frame: Frame) -> Packed:
     return message_type(frame).decode(frame.payload)
 
 
+def enum_name(value: IntEnum | int) -> str:
+    """A state's or code's name, or the number itself when it is one the ICD does not name."""
+    return value.name if isinstance(value, IntEnum) else str(value)
+
+
 def message_fields(message: Packed) -> dict[str, Any]:
     """The fields as JSON-ready values: enum names, flag-name lists, null for NaN/inf."""
     return {

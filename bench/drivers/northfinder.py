@@ -108,10 +108,6 @@ def self_test_dict(report: m.SelfTestReport) -> dict[str, Any]:
     return {"passed": bool(report.passed), "faults": fields["faults"]}
 
 
-def _state_name(state: m.State | int) -> str:
-    return state.name if isinstance(state, m.State) else str(state)
-
-
 class NorthFinder:
     """One unit on one serial link; `notify` and `on_state` report to the run as it goes.
 
@@ -150,7 +146,7 @@ class NorthFinder:
 
     def _on_event(self, event: m.Packed, frame: Any) -> None:
         if isinstance(event, m.StateChange):
-            self.on_state(_state_name(event.state), event.progress_pct)
+            self.on_state(m.enum_name(event.state), event.progress_pct)
         else:
             fields = ", ".join(f"{k}={v}" for k, v in m.message_fields(event).items())
             self.notify("info", f"{m.msg_name(frame.msg_id)} REF {frame.ref}: {fields}")
@@ -370,7 +366,7 @@ class NorthFinder:
         # After READY the flags hold the outcome, also once the automatic measurement began.
         if status.state not in (m.State.READY, *MEASURING):
             raise UnitLost(
-                f"{self.link.url}: no SELF_TEST_REPORT, unit in state {_state_name(status.state)}"
+                f"{self.link.url}: no SELF_TEST_REPORT, unit in state {m.enum_name(status.state)}"
             )
         self.notify("warn", "SELF_TEST_REPORT lost on the line; outcome read from STATUS")
         passed = m.StatusFlags.SELF_TEST_PASSED in status.flags
@@ -384,8 +380,7 @@ class NorthFinder:
         try:
             self._exchange(m.SetLatitude(latitude_deg))
         except NakError as nak:
-            code = nak.nak.code
-            return code.name if isinstance(code, m.NakCode) else str(code)
+            return m.enum_name(nak.nak.code)
         return "ACCEPTED"
 
     def self_test(self) -> dict[str, Any]:
@@ -441,7 +436,7 @@ class NorthFinder:
         self._check_boot()
         if status.state != m.State.READY:
             raise UnitLost(
-                f"{self.link.url}: no RESULT in time, unit in state {_state_name(status.state)}"
+                f"{self.link.url}: no RESULT in time, unit in state {m.enum_name(status.state)}"
             )
         try:
             result = self._exchange(m.GetResult()).reply
