@@ -567,7 +567,9 @@ def open_unit(
 ) -> NorthFinder:
     """Open the unit's link, locked, with a capture of every byte in `capture_dir`; after a
     loss the port is reopened at its path or at `reconnect_port`."""
-    capture = CaptureWriter(fresh_capture_path(capture_dir, slot))
+    # The baud rate in the header lets `northbench decode` replay the line's frame timeouts.
+    metadata = {"url": port, "baudrate": baudrate}
+    capture = CaptureWriter(fresh_capture_path(capture_dir, slot), metadata)
     opener = PortOpener(port, baudrate, capture=capture, alternate=reconnect_port)
     try:
         link = opener()
