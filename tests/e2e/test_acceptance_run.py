@@ -7,8 +7,6 @@ and numbers against that, over real ptys and a real Modbus TCP server.
 
 from __future__ import annotations
 
-import time
-
 import pytest
 from e2e_helpers import STATIONS, UNITS, check
 
@@ -72,20 +70,24 @@ def test_selftest_fail_unit_fails_on_self_test_with_the_fault_named(bench_run):
 
 
 def test_four_units_on_one_table_each_get_their_own_verdict(bench_run):
-    started = time.monotonic()
-    bench_run("--profile", str(UNITS / "good.toml"), plan="quick.toml")
-    one_unit_s = time.monotonic() - started
     profiles = ["good", "drifty", "bad-index", "good"]
     args = [a for p in profiles for a in ("--profile", str(UNITS / f"{p}.toml"))]
-    started = time.monotonic()
     code, report, _ = bench_run(*args, plan="quick.toml")
-    four_units_s = time.monotonic() - started
     assert code == 1
     verdicts = [u["verdict"] for u in sorted(report["units"], key=lambda u: u["slot"])]
     assert verdicts[0] == "pass" and verdicts[3] == "pass"
     assert verdicts[1] == "fail" and verdicts[2] == "fail"
     assert len({u["serial"] for u in report["units"]}) == 4
-    assert four_units_s < 1.3 * one_unit_s, (four_units_s, one_unit_s)
+    # Measured at the same time, not one after another: at every orientation the four units'
+    # measurement windows overlap. (How much wall time that saves is benchmarks/run_efficiency.)
+    windows: dict[tuple, list[tuple[str, str]]] = {}
+    for unit in report["units"]:
+        for m in unit["measurements"]:
+            key = (m["step"], m["orientation_index"], m["repeat"])
+            windows.setdefault(key, []).append((m["started"], m["finished"]))
+    assert windows and all(len(w) == 4 for w in windows.values())
+    for key, w in windows.items():
+        assert max(s for s, _ in w) < min(f for _, f in w), key
 
 
 def test_station_without_tilt_axes_runs_the_level_part_and_says_what_it_skipped(bench_run):
