@@ -153,6 +153,14 @@ BootIdCallback = Callable[[int | None, int], None]
 _Call = tuple[list[Any], list[Any], tuple[Any, ...]]
 
 
+def _gateway_hint(url: str, error: Exception) -> str:
+    """What to change when an RFC 2217 gateway (ser2net) cannot set modem lines that its port
+    does not have (a pty, many USB adapters): pyserial waits for that option and gives up."""
+    if url.startswith("rfc2217://") and "ign_set_control" not in url and "option" in str(error):
+        return "; a gateway port without modem lines needs rfc2217://HOST:PORT?ign_set_control"
+    return ""
+
+
 class Link(Closing):
     """A host link to one north finder over any pyserial URL (a tty path, socket://, ...).
 
@@ -180,7 +188,7 @@ class Link(Closing):
         try:
             self._port = serial.serial_for_url(url, baudrate=baudrate, timeout=_READ_POLL_S)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise LinkError(f"cannot open {url}: {exc}") from None
+            raise LinkError(f"cannot open {url}: {exc}{_gateway_hint(url, exc)}") from None
         self.url = url
         self.baudrate = baudrate
         self.timeout_s = timeout_s
