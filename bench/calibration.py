@@ -44,7 +44,9 @@ truth attitude). Never scaled down, and not for the ordinary scatter of chi2 eit
 max(1, Birge) would report more than the bound for a third of perfectly modelled units).
 The Cramer-Rao bounds are computed independently of the estimators, from
 the Fisher information of the full RAW model (eta, mu, two drifts, two biases) with the
-caller's sigmas, so a test can compare the estimator's scatter with them.
+caller's sigmas, so a test can compare the estimator's scatter with them. The result also
+gives the residuals' total chi-square with the caller's sigmas (half-sums and angles) and its
+degrees of freedom, 4 per orientation less 5 plus one per angle less 1, for the caller to judge.
 
 Refusal: eta is only reported when at least two orientations are tilted by MIN_TILT_DEG or
 more in case-frame tilt directions at least MIN_TILT_SEPARATION_DEG apart, and its Cramer-Rao
@@ -193,6 +195,8 @@ class CalibrationResult:
     n_tilted: int
     max_tilt_deg: float
     sigma_scale: dict[str, float]
+    residual_chi2: float
+    residual_dof: int
     residuals: tuple[OrientationResidual, ...]
 
     @property
@@ -228,6 +232,8 @@ class CalibrationResult:
             "n_tilted": self.n_tilted,
             "max_tilt_deg": self.max_tilt_deg,
             "sigma_scale": dict(self.sigma_scale),
+            "residual_chi2": self.residual_chi2,
+            "residual_dof": self.residual_dof,
             "outliers": list(self.outliers),
             "orientations": [r.as_dict() for r in self.residuals],
         }
@@ -335,6 +341,8 @@ class _HalfSumFit:
     residual: FloatArray  # [orientation, sensor, axis]
     normalized: FloatArray
     group_scale: FloatArray  # per sensor, see _noise_scale
+    chi2: float  # of all the normalized residuals
+    dof: int  # 4 per orientation less the 5 parameters (the leverages' sum)
     jacobian: FloatArray  # d theta / d (x0, x1): [parameter, position, orientation, sensor, axis]
 
 
@@ -398,6 +406,8 @@ def _fit_half_sums(data: _Stacked) -> _HalfSumFit | None:
         residual=residual.reshape(n, 2, 2),
         normalized=normalized,
         group_scale=np.array([_noise_scale(c, f) for c, f in zip(chi2, dof, strict=True)]),
+        chi2=float(chi2.sum()),
+        dof=round(float(dof.sum())),
         jacobian=jacobian,
     )
 
@@ -413,6 +423,16 @@ class _AlphaFit:
     def deviation(self) -> FloatArray:
         """Each angle minus alpha, wrapped to [-pi, pi)."""
         return (self.angles - self.alpha + math.pi) % (2.0 * math.pi) - math.pi
+
+    @property
+    def chi2(self) -> float:
+        """The angles' chi-square about alpha, with the caller's sigmas."""
+        return float((self.weights * self.deviation**2).sum())
+
+    @property
+    def dof(self) -> int:
+        """One per angle that has a vector (weight > 0), less alpha."""
+        return int((self.weights > 0).sum()) - 1
 
 
 def _fit_alpha(data: _Stacked) -> _AlphaFit:
@@ -606,6 +626,11 @@ def estimate_calibration(
             "accel": float(spread.group_scale[1]),
             "alpha": spread.alpha_scale,
         },
+        # Half-sums and half-differences of two equal-noise positions are independent, so
+        # the two fits' chi-squares add (with their degrees of freedom), with the caller's
+        # sigmas: the test of the noise model that the calibration checks judge.
+        residual_chi2=alpha_fit.chi2 + (half_sums.chi2 if half_sums is not None else 0.0),
+        residual_dof=alpha_fit.dof + (half_sums.dof if half_sums is not None else 0),
         residuals=_residuals(data, tilt, direction, half_sums, alpha_fit, spread.alpha_weights),
     )
 
@@ -629,7 +654,7 @@ class _Uncertainty:
         variance = np.broadcast_to((data.sigma * group_scale[None, :, None]) ** 2, (2, n, 2, 2))
         alpha_weights = alpha_fit.weights / group_scale[None, :] ** 2
         chi2_alpha = float((alpha_weights * alpha_fit.deviation**2).sum())
-        alpha_scale = _noise_scale(chi2_alpha, int((alpha_fit.weights > 0).sum()) - 1)
+        alpha_scale = _noise_scale(chi2_alpha, alpha_fit.dof)
         # Each row is an estimate's derivative with respect to the RAW means.
         rows = [alpha_fit.jacobian * alpha_scale]
         if half_sums is not None:
