@@ -123,6 +123,7 @@ CALIBRATION_FIELDS: tuple[Field, ...] = (
     ("mu_crlb_deg", ("crlb", "mu_deg"), number),
     ("crc32", ("crc32",), integer),
     ("created", ("created",), utc_timestamp),
+    ("verdict", ("verdict",), text),
 )
 
 CHECK_FIELDS: tuple[Field, ...] = (

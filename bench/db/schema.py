@@ -135,6 +135,31 @@ MIGRATIONS: tuple[Migration, ...] = (
         # Check records carry `unit` (deg, s, ...); without it a value in SQL is ambiguous.
         ("ALTER TABLE checks ADD COLUMN unit TEXT",),
     ),
+    Migration(
+        4,
+        "a calibration's own checks and verdict",
+        # A calibration run's acceptance checks (in `checks`) judge the unit before it was
+        # calibrated; the calibration is judged by its own checks, in the same columns.
+        (
+            "ALTER TABLE calibrations ADD COLUMN verdict TEXT",
+            """CREATE TABLE calibration_checks (
+                run_id TEXT NOT NULL,
+                serial TEXT NOT NULL,
+                position INTEGER NOT NULL,
+                name TEXT NOT NULL,
+                value DOUBLE PRECISION,
+                limit_value DOUBLE PRECISION,
+                comparison TEXT,
+                unit TEXT,
+                outcome TEXT,
+                detail TEXT,
+                record_json TEXT NOT NULL,
+                PRIMARY KEY (run_id, serial, position),
+                FOREIGN KEY (run_id, serial) REFERENCES calibrations (run_id, serial)
+            )""",
+            "CREATE INDEX calibration_checks_by_serial ON calibration_checks (serial)",
+        ),
+    ),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

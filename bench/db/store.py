@@ -201,12 +201,18 @@ class ResultsDB(Closing):
             self._backend.execute(
                 "DELETE FROM checks WHERE run_id = ? AND serial = ?", (run_id, serial)
             )
-            for position, check in enumerate(checks):
-                row = {"run_id": run_id, "serial": serial, "position": position}
-                row |= flatten(check, CHECK_FIELDS)
-                if row["name"] is None:
-                    raise ValueError(f"check record {position}: name is required")
-                self._backend.execute(insert_sql("checks", tuple(row)), tuple(row.values()))
+            self._insert_checks("checks", run_id, serial, checks)
+
+    def _insert_checks(
+        self, table: str, run_id: str, serial: str, checks: Sequence[Mapping[str, Any]]
+    ) -> None:
+        """Check records into `checks` or `calibration_checks` (this module's names only)."""
+        for position, check in enumerate(checks):
+            row = {"run_id": run_id, "serial": serial, "position": position}
+            row |= flatten(check, CHECK_FIELDS)
+            if row["name"] is None:
+                raise ValueError(f"check record {position}: name is required")
+            self._backend.execute(insert_sql(table, tuple(row)), tuple(row.values()))
 
     def finish_run(self, run_id: str, verdict: str, finished: str | datetime) -> None:
         changed = self._backend.execute(
@@ -217,15 +223,26 @@ class ResultsDB(Closing):
             raise ResultsDBError(f"run {run_id!r} was never begun")
 
     def record_calibration(
-        self, run_id: str, serial: str, calibration: Mapping[str, Any], written: bool
+        self,
+        run_id: str,
+        serial: str,
+        calibration: Mapping[str, Any],
+        written: bool,
+        checks: Sequence[Mapping[str, Any]] = (),
     ) -> None:
         """An eta / mu estimate (`eta_deg, mu_deg, sigma{eta_deg, mu_deg}, crlb{...}, crc32,
-        created`) and whether it was written to the unit; one per unit and run."""
+        created, verdict`), whether it was written to the unit and the calibration's own check
+        records (they replace what this calibration had before); one per unit and run."""
         row = {"run_id": run_id, "serial": serial, "written": bool(written)}
         row |= flatten(calibration, CALIBRATION_FIELDS)
         row["created"] = row["created"] or now_utc()
         sql = upsert_sql("calibrations", tuple(row), ("run_id", "serial"))
-        self._backend.execute(sql, tuple(row.values()))
+        with self._backend.transaction():
+            self._backend.execute(sql, tuple(row.values()))
+            self._backend.execute(
+                "DELETE FROM calibration_checks WHERE run_id = ? AND serial = ?", (run_id, serial)
+            )
+            self._insert_checks("calibration_checks", run_id, serial, checks)
 
     def history(self, serial: str | None = None, since: date | None = None) -> list[dict[str, Any]]:
         """One dict per (run, unit), oldest first, with its `checks` (records) and the number

@@ -77,6 +77,39 @@ def test_a_version_1_database_is_migrated_with_its_data(db_url: str) -> None:
         backend.close()
 
 
+def test_a_version_3_calibration_gains_a_verdict_column_and_a_checks_table(db_url: str) -> None:
+    backend = connect_backend(db_url)
+    try:
+        assert migrate(backend, up_to=3) == 3
+        backend.execute(
+            "INSERT INTO runs (run_id, started) VALUES (?, ?)",
+            ("old-cal", "2023-01-02T03:04:05.000000Z"),
+        )
+        backend.execute(
+            "INSERT INTO units (serial, first_seen, last_seen) VALUES (?, ?, ?)",
+            ("NF-0001", "2023-01-02T03:04:05.000000Z", "2023-01-02T03:04:05.000000Z"),
+        )
+        backend.execute(
+            "INSERT INTO calibrations (run_id, serial, eta_deg, written, created, record_json)"
+            " VALUES (?, ?, ?, ?, ?, ?)",
+            ("old-cal", "NF-0001", 0.3, True, "2023-01-02T03:10:00.000000Z", "{}"),
+        )
+        with pytest.raises(ResultsDBError):
+            backend.query("SELECT * FROM calibration_checks")
+    finally:
+        backend.close()
+
+    open_results_db(db_url).close()
+    backend = connect_backend(db_url)
+    try:
+        [old] = backend.query("SELECT eta_deg, verdict FROM calibrations")
+        assert old == {"eta_deg": 0.3, "verdict": None}
+        assert backend.query("SELECT * FROM calibration_checks") == []
+        assert "calibration_checks_by_serial" in index_names(backend)
+    finally:
+        backend.close()
+
+
 def test_opening_again_changes_nothing(db_url: str) -> None:
     for _ in range(3):
         open_results_db(db_url).close()

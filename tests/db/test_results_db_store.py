@@ -201,21 +201,41 @@ def test_calibration_is_stored_once_per_unit_and_run(db_url: str) -> None:
         "crlb": {"eta_deg": 0.0009, "mu_deg": 0.0018},
         "crc32": 0xFFFFFFFF,  # above the 32-bit signed range
         "created": "2024-05-01T10:30:00Z",
+        "verdict": "fail",
     }
     with open_results_db(db_url) as db:
         db.begin_run(sample.run_info("cal-1", "2024-05-01T10:00:00Z"))
         db.record_unit("cal-1", sample.unit(SERIAL))
-        db.record_calibration("cal-1", SERIAL, estimate, written=False)
-        db.record_calibration("cal-1", SERIAL, estimate, written=True)
+        db.record_calibration("cal-1", SERIAL, estimate, written=False, checks=sample.checks(0.2))
+        # Recorded again (the write came later): the row and its checks are replaced.
+        estimate["verdict"] = "pass"
+        db.record_calibration("cal-1", SERIAL, estimate, written=True, checks=sample.checks(0.04))
     backend = connect_backend(db_url)
     try:
         [row] = backend.query("SELECT * FROM calibrations")
+        checks = backend.query(
+            "SELECT name, value, limit_value, unit, outcome FROM calibration_checks"
+            " ORDER BY position"
+        )
+        acceptance = backend.query("SELECT COUNT(*) AS n FROM checks")
     finally:
         backend.close()
-    assert bool(row["written"]) is True
+    assert bool(row["written"]) is True and row["verdict"] == "pass"
     assert (row["eta_deg"], row["mu_sigma_deg"], row["eta_crlb_deg"]) == (0.0123, 0.002, 0.0009)
     assert row["crc32"] == 4294967295
     assert row["created"] == "2024-05-01T10:30:00.000000Z"
+    assert checks == [
+        {
+            "name": "azimuth_rms",
+            "value": 0.04,
+            "limit_value": 0.1,
+            "unit": "deg",
+            "outcome": "pass",
+        },
+        {"name": "self_test", "value": None, "limit_value": None, "unit": None, "outcome": "pass"},
+    ]
+    # They are the calibration's, not the run's acceptance checks.
+    assert acceptance == [{"n": 0}]
 
 
 def test_unit_sightings_keep_first_and_latest(db_url: str) -> None:
