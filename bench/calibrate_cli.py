@@ -1,9 +1,12 @@
 """`northbench calibrate [PLAN] [options] [--write] [--verify]`: eta and mu for one unit.
 
-The calibration plan is run like any plan (same connection, journal and report); its RAW
-data then go to the estimator, the result to calibration.json and the database. `--write`
-stores it in the unit (SET_CAL, read back with GET_CAL, crc32 checked); `--verify` then runs
-the acceptance plan and puts its azimuth errors beside the calibration run's.
+The calibration plan is run like any plan (same connection, journal and report: the data
+run's, with its acceptance checks of the unit as it came); its RAW data then go to the
+estimator, the result to calibration.json and the database. `--write` stores it in the unit
+(SET_CAL, read back with GET_CAL, crc32 checked); `--verify` then runs the acceptance plan and
+puts its azimuth errors beside the calibration run's. The verdict and exit code are the
+calibration's own checks' (bench.calibration_checks), and with `--verify` the acceptance run's
+after it: 0 pass, 1 a check failed, 2 the plan cannot separate eta, 3 a run did not finish.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import dataclasses
 import json
 import math
 import sys
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -21,11 +25,15 @@ from typing import Any
 import numpy as np
 
 from bench import calibration as cal
+from bench.calibration_checks import CalibrationOutcome, StoredCalibration, calibration_checks
+from bench.drivers.northfinder import CalibrationNotStored, NorthFinder, UnitRefused
 from bench.errors import BadInput, RunAborted
 from bench.model import UnitParams
+from bench.run import checks as c
 from bench.run import evaluate
-from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
+from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, options_from
 from bench.run.emulated import started_emulator
+from bench.run.outputs import check_lines, checks_table
 from bench.run.session import (
     Bench,
     RunOptions,
@@ -34,7 +42,7 @@ from bench.run.session import (
 )
 from bench.run.signals import stop_signals_raise
 from bench.run.verdict import accuracy_errors
-from protocol.messages import SENSOR_CHANNELS
+from protocol.messages import SENSOR_CHANNELS, calibration_crc
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
 # Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
@@ -77,8 +85,23 @@ def observations(
     ]
 
 
+def store(driver: NorthFinder, eta_deg: float, mu_deg: float) -> StoredCalibration:
+    """SET_CAL and GET_CAL; a refusal or a read-back that differs is for the write check to
+    judge (exit 1), not the end of the run: the estimate is kept either way."""
+    expected = calibration_crc(eta_deg, mu_deg)
+    try:
+        read_back = driver.write_calibration(eta_deg, mu_deg)
+    except UnitRefused as exc:
+        return StoredCalibration(expected, None, str(exc))
+    except CalibrationNotStored as exc:
+        return StoredCalibration(expected, exc.reply, str(exc))
+    return StoredCalibration(
+        expected, read_back, f"GET_CAL holds what SET_CAL wrote (crc32 {expected:#010x})"
+    )
+
+
 def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
-    """Run the plan, estimate, optionally write; returns calibration.json's content."""
+    """Run the plan, estimate, optionally write, judge; returns calibration.json's content."""
     sequencer = bench.sequencer
     sequencer.run()
     session = sequencer.sessions[0]
@@ -99,15 +122,18 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
         "calibration_before": records[-1]["calibration"],
         "written": None,
     }
+    stored = None
     if not result.eta_separable:
         document["refused"] = result.message
     elif write:
-        document["written"] = session.driver.write_calibration(
-            result.eta_deg.value, result.mu_deg.value
-        )
-        sequencer.unit_event(
-            session.slot, "calibration", f"written and verified: {document['written']}"
-        )
+        stored = store(session.driver, result.eta_deg.value, result.mu_deg.value)
+        if stored.verified:
+            document["written"] = {**stored.read_back, "verified": True}
+        what = "written and verified" if stored.verified else "not stored"
+        sequencer.unit_event(session.slot, "calibration", f"{what}: {stored.detail}")
+    checks = calibration_checks(CalibrationOutcome(result, stored))
+    document["checks"] = [check.as_dict() for check in checks]
+    document["verdict"] = c.verdict(checks)
     return document
 
 
@@ -151,6 +177,23 @@ def write_calibration_json(run_dir: Path, document: Mapping[str, Any]) -> None:
     (run_dir / "calibration.json").write_text(json.dumps(document, indent=2) + "\n")
 
 
+def print_run(title: str, report: Mapping[str, Any], run_dir: Path) -> None:
+    """A run's checks under a title that says whose they are."""
+    print(title)
+    print(textwrap.indent(checks_table(report), "  "))
+    print(f"  report {run_dir / 'report.json'}")
+
+
+def print_calibration(document: Mapping[str, Any]) -> None:
+    print(
+        f"eta {document['eta_deg']} +- {document['eta_sigma_deg']} deg "
+        f"(bound {document['eta_crlb_deg']}), mu {document['mu_deg']} +- "
+        f"{document['mu_sigma_deg']} deg (bound {document['mu_crlb_deg']})"
+    )
+    print("calibration checks")
+    print("\n".join(check_lines(document["checks"], detail=True)))
+
+
 def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
     document: dict[str, Any] = {}
 
@@ -172,25 +215,36 @@ def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
                 "crc32": (document["written"] or {}).get("crc32"),
             },
             written=bool(document["written"]),
+            checks=document["checks"],
         )
-    print(
-        f"eta {document['eta_deg']} +- {document['eta_sigma_deg']} deg "
-        f"(bound {document['eta_crlb_deg']}), mu {document['mu_deg']} +- "
-        f"{document['mu_sigma_deg']} deg"
+    # The data run measured the unit before calibration: its acceptance checks are kept for
+    # the record (the "before" of --verify), they are not the calibration's verdict.
+    print_run(
+        "data run: acceptance checks of the unit before calibration (not the calibration's "
+        "verdict)",
+        report,
+        run_dir,
     )
+    print_calibration(document)
     if "refused" in document:
         print(f"eta not estimated: {document['refused']}", file=sys.stderr)
-    status = finish(report, run_dir)
-    if args.verify:
+    verdicts = {"calibration": document["verdict"]}
+    if args.verify and not document["written"]:
+        print("acceptance run after calibration: not run, nothing was written")
+    elif args.verify:
         verify_options = dataclasses.replace(options, plan_path=args.verify_plan)
         after, verify_dir = run_session("run", verify_options, lambda bench: bench.sequencer.run())
         document["verify"] = {"before": azimuth_summary(report), "after": azimuth_summary(after)}
         write_calibration_json(run_dir, document)
+        print_run("acceptance run after calibration", after, verify_dir)
         print(
             f"azimuth RMS before {document['verify']['before']['rms']:.4f} deg, "
             f"after {document['verify']['after']['rms']:.4f} deg"
         )
-        status = finish(after, verify_dir)
+        verdicts["acceptance after it"] = after["verdict"]
+    overall = c.run_verdict(list(verdicts.values()))
+    parts = ", ".join(f"{name} {outcome}" for name, outcome in verdicts.items())
+    print(f"verdict {overall.upper()}  ({parts})  {run_dir / 'calibration.json'}")
     if "refused" in document:
         return 2
-    return status
+    return c.exit_code(overall)

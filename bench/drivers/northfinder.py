@@ -64,6 +64,14 @@ class UnitRefused(NakError, RunAborted):
         self.args = (f"{url}: {refusal}",)
 
 
+class CalibrationNotStored(RunAborted):
+    """SET_CAL or GET_CAL answered other values than were written; `reply` holds its fields."""
+
+    def __init__(self, message: str, reply: dict[str, Any]):
+        super().__init__(message)
+        self.reply = reply
+
+
 class OperationLost(RunAborted):
     """The operation under way was lost; `NorthFinder.reestablish` and a repeat recover it.
     Left unhandled it ends the run like any RunAborted (exit 3)."""
@@ -482,10 +490,11 @@ class NorthFinder:
         expected_crc = m.calibration_crc(eta_deg, mu_deg)
         for name, reply in (("SET_CAL", written), ("GET_CAL", read_back)):
             if (reply.eta_deg, reply.mu_deg, reply.crc32) != (eta_deg, mu_deg, expected_crc):
-                raise RunAborted(
+                raise CalibrationNotStored(
                     f"{self.link.url}: {name} answered eta={reply.eta_deg!r} "
                     f"mu={reply.mu_deg!r} crc32={reply.crc32:#010x}, expected {eta_deg!r}, "
-                    f"{mu_deg!r}, {expected_crc:#010x}"
+                    f"{mu_deg!r}, {expected_crc:#010x}",
+                    m.message_fields(reply),
                 )
         return {**m.message_fields(read_back), "verified": True}
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -140,15 +140,24 @@ def write_outputs(report: Mapping[str, Any], run_dir: Path, observer: RunObserve
         raise RunAborted(f"{run_dir / 'report.json'}: does not follow its schema: {problem}")
 
 
+def check_lines(checks: Sequence[Mapping[str, Any]], *, detail: bool = False) -> list[str]:
+    """One console line per check record; with `detail`, each check's detail too."""
+
+    def shown(value: Any) -> str:
+        return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+    lines = []
+    for check in checks:
+        value, limit = shown(check["value"]), shown(check["limit"])
+        line = f"  {check['outcome']:<8} {check['name']:<26} {value:>12}  limit {limit}"
+        lines.append(f"{line}  {check['detail']}" if detail and check["detail"] else line)
+    return lines
+
+
 def checks_table(report: Mapping[str, Any]) -> str:
     """The console's last words: every unit's checks, then its verdict."""
     lines: list[str] = []
     for unit in report["units"]:
         lines.append(f"slot {unit['slot']}  {unit['serial']!r}  verdict {unit['verdict'].upper()}")
-        for check in unit["checks"]:
-            value = check["value"]
-            shown = f"{value:.4g}" if isinstance(value, float) else str(value)
-            lines.append(
-                f"  {check['outcome']:<8} {check['name']:<26} {shown:>12}  limit {check['limit']}"
-            )
+        lines += check_lines(unit["checks"])
     return "\n".join(lines)

@@ -4,26 +4,71 @@ The bad-index profile over-rotates by a known eta with a known mu; the calibrati
 find them within its own uncertainty, that uncertainty must be as small as the geometry
 allows (the Cramer-Rao bound, computed here by the independent model of
 tests/calibration/calibration_truth.py), and the unit must pass acceptance once they are
-written.
+written. The calibration is judged by its own checks (the data run's acceptance checks fail
+by design: the unit is not calibrated yet), on the console, in calibration.json and in the
+results database; a unit that cannot store the result, or whose data do not fit the model,
+fails them.
 """
 
 from __future__ import annotations
 
 import json
+import struct
 import tomllib
+import zlib
 from pathlib import Path
 
 import pytest
-from e2e_helpers import PLANS, STATIONS, UNITS
+from e2e_helpers import PLANS, STATIONS, UNITS, run_reports
 
+from bench.db.backend import connect_backend
 from tests.calibration.calibration_truth import crlb_deg
 
 pytestmark = pytest.mark.e2e
 
 
+# The calibration's own checks, in the order the command shows them.
+CALIBRATION_CHECKS = [
+    "eta_sigma_deg",
+    "mu_sigma_deg",
+    "residual_chi2",
+    "outlier_orientations",
+    "write_read_back",
+]
+
+
 def calibration_document(out: Path) -> dict:
     (path,) = out.glob("*/*/calibration.json")
     return json.loads(path.read_text())
+
+
+def stored_calibration(out: Path) -> tuple[dict, list[dict]]:
+    """The calibration row and its check rows, as the results database holds them."""
+    backend = connect_backend(out / "results.sqlite", create=False)
+    try:
+        [row] = backend.query("SELECT * FROM calibrations")
+        checks = backend.query(
+            "SELECT name, value, limit_value, outcome FROM calibration_checks ORDER BY position"
+        )
+    finally:
+        backend.close()
+    return row, checks
+
+
+def short_plan(tmp_path: Path) -> Path:
+    """The calibration plan with 10 s positions: the same geometry, a fifth of the time."""
+    plan = tmp_path / "short-calibration.toml"
+    text = (PLANS / "calibration.toml").read_text()
+    plan.write_text(text.replace("sample_s = 50", "sample_s = 10"))
+    return plan
+
+
+def bad_index_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    profile = tmp_path / f"{name}.toml"
+    text = (UNITS / "bad-index.toml").read_text()
+    assert old in text
+    profile.write_text(text.replace(old, new))
+    return profile
 
 
 def independent_crlb_deg(document: dict, latitude_deg: float, truth: dict) -> tuple[float, float]:
@@ -43,7 +88,7 @@ def independent_crlb_deg(document: dict, latitude_deg: float, truth: dict) -> tu
     )
 
 
-def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_path):
+def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_path, capsys):
     truth = tomllib.loads((UNITS / "bad-index.toml").read_text())["sensor"]
     code, after, _ = bench_run(
         "--profile",
@@ -74,6 +119,93 @@ def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_pat
     assert document["verify"]["after"]["rms"] < 0.1
     assert after["verdict"] == "pass" and code == 0
 
+    # Judged by its own checks, all passing: the sigmas are at the bounds found above, the
+    # crc32 read back is that of the 16 bytes written (ICD A.6).
+    checks = {check["name"]: check for check in document["checks"]}
+    assert list(checks) == CALIBRATION_CHECKS
+    assert {check["outcome"] for check in checks.values()} == {"pass"}
+    assert document["verdict"] == "pass"
+    assert checks["eta_sigma_deg"]["limit"] == pytest.approx(1.5 * eta_bound, rel=0.2)
+    assert checks["residual_chi2"]["value"] == document["residual_chi2"]
+    assert checks["outlier_orientations"]["value"] == 0 and document["outliers"] == []
+    written = struct.pack("<dd", document["eta_deg"], document["mu_deg"])
+    assert checks["write_read_back"]["value"] == zlib.crc32(written)
+    # The data run itself failed acceptance (uncalibrated): its report keeps that, labelled.
+    (before,) = [r for r in run_reports(tmp_path / "reports") if r["command"] == "calibrate"]
+    assert before["verdict"] == "fail"
+    console = capsys.readouterr().out.splitlines()
+    assert any(line.startswith("data run:") for line in console)
+    shown = [line.split()[:2] for line in console if line.startswith("  pass ")]
+    assert [["pass", name] for name in CALIBRATION_CHECKS] == shown[: len(CALIBRATION_CHECKS)]
+    assert console[-1].startswith("verdict PASS  (calibration pass, acceptance after it pass)")
+    # And the database holds the same checks beside the estimate.
+    row, stored = stored_calibration(tmp_path / "reports")
+    assert row["verdict"] == "pass" and bool(row["written"])
+    assert row["crc32"] == checks["write_read_back"]["value"]
+    assert [(c["name"], c["outcome"]) for c in stored] == [
+        (name, "pass") for name in CALIBRATION_CHECKS
+    ]
+    assert stored[0]["value"] == document["eta_sigma_deg"]
+
+
+def test_a_unit_that_cannot_store_its_calibration_fails_the_read_back(bench_run, tmp_path):
+    profile = bad_index_with(
+        tmp_path,
+        "cal-write-fails",
+        "[calibration]",
+        "[faults]\ncal_write_fails = true\n\n[calibration]",
+    )
+    code, _, _ = bench_run(
+        "--profile",
+        str(profile),
+        "--write",
+        "--verify",
+        "--rerun",
+        "off",
+        plan=str(short_plan(tmp_path)),
+        command="calibrate",
+    )
+    document = calibration_document(tmp_path / "reports")
+    checks = {check["name"]: check for check in document["checks"]}
+    assert code == 1 and document["verdict"] == "fail"
+    # The estimate is kept; the unit refused to store it (NAK CAL_WRITE_FAILED), so there
+    # was nothing to verify: no acceptance run after it.
+    truth = tomllib.loads(profile.read_text())["sensor"]
+    assert abs(document["eta_deg"] - truth["eta_deg"]) < 3 * document["eta_sigma_deg"]
+    assert checks["write_read_back"]["outcome"] == "fail"
+    assert "CAL_WRITE_FAILED" in checks["write_read_back"]["detail"]
+    assert [c["outcome"] for c in document["checks"][:-1]] == ["pass"] * 4
+    assert document["written"] is None and "verify" not in document
+    assert len(run_reports(tmp_path / "reports")) == 1
+    row, stored = stored_calibration(tmp_path / "reports")
+    assert row["verdict"] == "fail" and not row["written"] and row["crc32"] is None
+    assert stored[-1]["outcome"] == "fail"
+
+
+def test_a_drift_change_between_positions_fails_the_chi_square(bench_run, tmp_path):
+    # The drift changing between the two positions by 0.2 deg/h (1 sigma) at random is not in
+    # the unit's 1 Hz sample spread, which sets the sigmas: each half-sum carries 0.1 deg/h
+    # of it against a gyro sigma of ARW 0.001 deg/sqrt(h) over 10 s / sqrt(2) = 0.013 deg/h,
+    # so each of the 24 gyro half-sums adds about (0.1 / 0.013)^2 = 56 to the chi-square
+    # (1300 +- 400 in all) where the 99.9 % limit for its 62 degrees of freedom is 102.
+    profile = bad_index_with(
+        tmp_path, "drift-change", "drift_change_sigma_dph = 0.01", "drift_change_sigma_dph = 0.2"
+    )
+    code, _, _ = bench_run(
+        "--profile",
+        str(profile),
+        "--rerun",
+        "off",
+        plan=str(short_plan(tmp_path)),
+        command="calibrate",
+    )
+    document = calibration_document(tmp_path / "reports")
+    checks = {check["name"]: check for check in document["checks"]}
+    assert code == 1 and document["verdict"] == "fail"
+    chi2 = checks["residual_chi2"]
+    assert chi2["outcome"] == "fail" and chi2["value"] > 3 * chi2["limit"]
+    assert checks["write_read_back"]["outcome"] == "skipped"  # no --write
+
 
 def test_a_level_only_plan_is_refused_for_eta_but_gives_mu_plus_half_eta(bench_run, tmp_path):
     level = tmp_path / "level-calibration.toml"
@@ -94,6 +226,8 @@ def test_a_level_only_plan_is_refused_for_eta_but_gives_mu_plus_half_eta(bench_r
     )
     document = calibration_document(tmp_path / "reports")
     assert code == 2
+    # Eta was not delivered: its check fails, though the exit code blames the plan.
+    assert document["checks"][0]["outcome"] == "fail" and document["verdict"] == "fail"
     assert document["eta_deg"] is None and not document["eta_separable"]
     assert "tilt" in document["refused"]
     truth = tomllib.loads((UNITS / "bad-index.toml").read_text())["sensor"]
