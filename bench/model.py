@@ -57,7 +57,8 @@ class UnitParams:
 
     Drift and bias are constant in the sensor frame, so they cancel in the half-difference;
     the drift change is what the gyro's drift does between the two positions (it is added at
-    position 1 only) and leaves a residual of -drift_change/2 in the half-difference.
+    position 1 only) and leaves a residual of -drift_change/2 in the half-difference. The
+    accelerometer bias change does the same for the specific force.
     `sample_s` is the length of one position's mean, i.e. its number of 1 Hz samples.
     """
 
@@ -69,6 +70,8 @@ class UnitParams:
     drift_change_y_dph: ArrayLike = 0.0
     accel_bias_x_g: ArrayLike = 0.0
     accel_bias_y_g: ArrayLike = 0.0
+    accel_bias_change_x_g: ArrayLike = 0.0
+    accel_bias_change_y_g: ArrayLike = 0.0
     arw_dpsh: ArrayLike = 0.0
     accel_noise_g: ArrayLike = 0.0
     sample_s: ArrayLike = 50.0
@@ -181,14 +184,14 @@ def sensor_means(
     case = case_frame_at_rest(azimuth_deg, pitch_deg, roll_deg, latitude_deg)
     mu, eta = np.deg2rad(params.mu_deg), np.deg2rad(params.eta_deg)
     values = []
-    for beta, drift_change in ((mu, 0.0), (mu + np.pi + eta, 1.0)):
+    for beta, change in ((mu, 0.0), (mu + np.pi + eta, 1.0)):
         gx, gy = _to_sensor(case.wx_dph, case.wy_dph, beta)
         ax, ay = _to_sensor(case.specific_force_fx_g, case.specific_force_fy_g, beta)
         values += [
-            gx + params.drift_x_dph + drift_change * np.asarray(params.drift_change_x_dph),
-            gy + params.drift_y_dph + drift_change * np.asarray(params.drift_change_y_dph),
-            ax + params.accel_bias_x_g,
-            ay + params.accel_bias_y_g,
+            gx + params.drift_x_dph + change * np.asarray(params.drift_change_x_dph),
+            gy + params.drift_y_dph + change * np.asarray(params.drift_change_y_dph),
+            ax + params.accel_bias_x_g + change * np.asarray(params.accel_bias_change_x_g),
+            ay + params.accel_bias_y_g + change * np.asarray(params.accel_bias_change_y_g),
         ]
     gx0, gy0, ax0, ay0, gx1, gy1, ax1, ay1 = np.broadcast_arrays(*values)
     return RawMeans(gx0, gy0, ax0, ay0, gx1, gy1, ax1, ay1)
@@ -431,8 +434,10 @@ class UnitSpec:
     """Residual errors of a unit as a spec sheet states them (all signed, measured minus true).
 
     eps_x/eps_y are the case-frame drift residuals that do not cancel (e.g. -drift_change/2);
-    accel_bias_residual_g is a residual specific-force error taken on both axes with the same
-    sign; accel_noise_g is the 1-sigma of one 1 Hz accelerometer sample (0: ignored).
+    accel_bias_residual_g is a residual specific-force error of the case-frame half-differences,
+    taken on both axes with the same sign for the mean and as two independent errors of that
+    size for the sigma; accel_noise_g is the 1-sigma of one 1 Hz accelerometer sample (0:
+    ignored).
     """
 
     eps_x_dph: float = 0.0
@@ -447,15 +452,42 @@ class UnitSpec:
 
 @dataclass(frozen=True, eq=False)
 class Budget:
-    """Azimuth error budget in degrees: signed contributions, their sum and the 1-sigma."""
+    """Azimuth error budget in degrees: signed contributions, their sum and the 1-sigma.
 
-    drift_deg: FloatArray
+    The drift and accelerometer terms come from two independent residuals each (x and y);
+    their parts are kept apart because, as errors of unknown sign, they add in quadrature.
+    """
+
+    drift_x_deg: FloatArray
+    drift_y_deg: FloatArray
     index_deg: FloatArray
     latitude_deg: FloatArray
-    accel_deg: FloatArray
+    accel_x_deg: FloatArray
+    accel_y_deg: FloatArray
     mean_deg: FloatArray
     noise_sigma_deg: FloatArray
     sigma_deg: FloatArray
+
+    @property
+    def drift_deg(self) -> FloatArray:
+        """The signed drift contribution, eq. (11): both parts together."""
+        return self.drift_x_deg + self.drift_y_deg
+
+    @property
+    def accel_deg(self) -> FloatArray:
+        """The signed accelerometer contribution: both parts together."""
+        return self.accel_x_deg + self.accel_y_deg
+
+    @property
+    def drift_sigma_deg(self) -> FloatArray:
+        """The drift's share of the sigma when its residuals are independent and of unknown
+        sign: the root sum of squares of the x and y parts."""
+        return np.hypot(self.drift_x_deg, self.drift_y_deg)
+
+    @property
+    def accel_sigma_deg(self) -> FloatArray:
+        """The accelerometer's share of the sigma, as `drift_sigma_deg`."""
+        return np.hypot(self.accel_x_deg, self.accel_y_deg)
 
 
 def error_budget(
@@ -473,25 +505,35 @@ def error_budget(
     noise_sigma_deg propagates the white noise of the half-differences (gyro ARW and, if
     given, accelerometer noise) through the sensitivities at this attitude; at level it is
     `noise_floor_deg`. sigma_deg is noise_sigma_deg, or with terms_in_sigma=True the RSS of
-    it and every deterministic term, for a spec whose residuals are bounds of unknown sign.
+    it and every deterministic term, for a spec whose residuals are 1-sigma sizes of
+    independent errors of unknown sign. Independent means each residual on its own axis:
+    the x and y drift parts (and the two accelerometer parts) enter the RSS separately. Their
+    sum would be right only for residuals equal and of one sign, and would make the sigma
+    swing with heading (at level by sqrt(1 +- sin(2 psi))) where the errors do not.
     """
     d_eps_x, d_eps_y = drift_sensitivity(azimuth_deg, pitch_deg, roll_deg, latitude_deg)
     d_fx, d_fy = specific_force_sensitivity(azimuth_deg, pitch_deg, roll_deg, latitude_deg)
-    drift = d_eps_x * spec.eps_x_dph + d_eps_y * spec.eps_y_dph
-    index = index_error_sensitivity(pitch_deg, roll_deg) * spec.eta_residual_deg
-    latitude = latitude_sensitivity(azimuth_deg, pitch_deg, roll_deg) * spec.latitude_error_deg
-    accel = (d_fx + d_fy) * spec.accel_bias_residual_g
+    terms = np.broadcast_arrays(
+        d_eps_x * spec.eps_x_dph,
+        d_eps_y * spec.eps_y_dph,
+        index_error_sensitivity(pitch_deg, roll_deg) * spec.eta_residual_deg,
+        latitude_sensitivity(azimuth_deg, pitch_deg, roll_deg) * spec.latitude_error_deg,
+        d_fx * spec.accel_bias_residual_g,
+        d_fy * spec.accel_bias_residual_g,
+    )
     rate_sigma = _half_difference_sigma(arw_sample_sigma_dph(spec.arw_dpsh), spec.total_sample_s)
     force_sigma = _half_difference_sigma(spec.accel_noise_g, spec.total_sample_s)
     noise = np.hypot(rate_sigma * np.hypot(d_eps_x, d_eps_y), force_sigma * np.hypot(d_fx, d_fy))
-    terms = np.broadcast_arrays(drift, index, latitude, accel)
     sigma = np.sqrt(noise**2 + sum(t**2 for t in terms)) if terms_in_sigma else noise
+    drift_x, drift_y, index, latitude, accel_x, accel_y = terms
     return Budget(
-        drift_deg=terms[0],
-        index_deg=terms[1],
-        latitude_deg=terms[2],
-        accel_deg=terms[3],
+        drift_x_deg=drift_x,
+        drift_y_deg=drift_y,
+        index_deg=index,
+        latitude_deg=latitude,
+        accel_x_deg=accel_x,
+        accel_y_deg=accel_y,
         mean_deg=wrap_deg(sum(terms)),
-        noise_sigma_deg=np.broadcast_to(noise, terms[0].shape),
-        sigma_deg=np.broadcast_to(sigma, terms[0].shape),
+        noise_sigma_deg=np.broadcast_to(noise, drift_x.shape),
+        sigma_deg=np.broadcast_to(sigma, drift_x.shape),
     )

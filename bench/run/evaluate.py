@@ -66,10 +66,11 @@ def reference_attitude(
 def predicted_error(truth: Mapping[str, float], latitude_deg: float, spec: model.UnitSpec) -> dict:
     """The error the unit's nominal spec predicts at this orientation.
 
-    The plan's spec gives residuals as 1-sigma bounds of unknown sign, so the prediction is
-    centred on zero and its 1-sigma is the root sum of squares of the noise floor and every
-    residual's effect here (eqs. (11), (16), eta/2 and the accelerometer term); the terms are
-    reported beside it, each as the shift its bound would cause.
+    The plan's spec gives residuals as 1-sigma bounds of independent errors of unknown sign,
+    so the prediction is centred on zero and its 1-sigma is the root sum of squares of the
+    noise floor and every residual's effect here (eqs. (11), (16), eta/2 and the
+    accelerometer term, the x and y residuals each on its own). The terms are reported beside
+    it as their shares of that sigma: sigma_deg^2 is noise_sigma_deg^2 plus their squares.
     """
     budget = model.error_budget(
         truth["azimuth_deg"],
@@ -83,10 +84,10 @@ def predicted_error(truth: Mapping[str, float], latitude_deg: float, spec: model
         "mean_deg": 0.0,
         "sigma_deg": float(budget.sigma_deg),
         "noise_sigma_deg": float(budget.noise_sigma_deg),
-        "drift_deg": float(budget.drift_deg),
-        "index_deg": float(budget.index_deg),
-        "latitude_deg": float(budget.latitude_deg),
-        "accel_deg": float(budget.accel_deg),
+        "drift_deg": float(budget.drift_sigma_deg),
+        "index_deg": abs(float(budget.index_deg)),
+        "latitude_deg": abs(float(budget.latitude_deg)),
+        "accel_deg": float(budget.accel_sigma_deg),
     }
 
 

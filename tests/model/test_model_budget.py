@@ -135,7 +135,7 @@ def test_noise_floor_at_level_is_arw_over_earth_rate_cos_latitude_root_t():
     assert np.allclose(level.sigma_deg, 4.0 * on_equator, rtol=1e-12)
 
 
-def test_budget_terms_add_up_and_terms_in_sigma_adds_them_in_quadrature():
+def test_budget_terms_add_up_and_terms_in_sigma_adds_independent_terms_in_quadrature():
     spec = UnitSpec(
         eps_x_dph=0.003,
         eps_y_dph=-0.002,
@@ -149,8 +149,20 @@ def test_budget_terms_add_up_and_terms_in_sigma_adds_them_in_quadrature():
     terms = (budget.drift_deg, budget.index_deg, budget.latitude_deg, budget.accel_deg)
     assert np.allclose(budget.mean_deg, sum(terms), rtol=0.0, atol=1e-13)
     assert np.array_equal(budget.sigma_deg, budget.noise_sigma_deg)
+    # The variance of a sum of independent errors is the sum of their variances, and the x
+    # and y residuals are independent: each enters with its own sensitivity squared.
+    d_eps_x, d_eps_y = drift_sensitivity(*ATTITUDE)
+    d_fx, d_fy = specific_force_sensitivity(*ATTITUDE)
+    independent = (
+        d_eps_x * 0.003,
+        d_eps_y * -0.002,
+        d_fx * 1e-4,
+        d_fy * 1e-4,
+        budget.index_deg,
+        budget.latitude_deg,
+    )
     bounded = error_budget(*ATTITUDE, spec, terms_in_sigma=True)
-    expected = np.sqrt(budget.noise_sigma_deg**2 + sum(t**2 for t in terms))
+    expected = np.sqrt(budget.noise_sigma_deg**2 + sum(t**2 for t in independent))
     assert np.allclose(bounded.sigma_deg, expected, rtol=1e-12)
     # Each term is its sensitivity times its residual, in the sign the finite differences found.
     index = index_error_sensitivity(PITCH, ROLL) * 0.02
@@ -189,3 +201,84 @@ def test_monte_carlo_of_the_noisy_model_matches_the_predicted_mean_and_sigma():
         assert np.std(errors) == pytest.approx(predicted.sigma_deg, rel=0.10)
         standard_error = predicted.sigma_deg / np.sqrt(draws)
         assert abs(np.mean(errors) - predicted.mean_deg) < 4.0 * standard_error
+
+
+# The shipped acceptance plan's unit_spec (fixtures/plans/acceptance.toml) over 2 x 50 s, at
+# the emulator station's latitude: the prediction every acceptance record carries.
+ACCEPTANCE_SPEC = UnitSpec(
+    eps_x_dph=0.005,
+    eps_y_dph=0.005,
+    eta_residual_deg=0.005,
+    latitude_error_deg=0.01,
+    accel_bias_residual_g=1e-4,
+    arw_dpsh=0.001,
+    total_sample_s=100.0,
+)
+STATION_LATITUDE = 31.2
+HEADINGS_16 = np.arange(0.0, 360.0, 22.5)
+
+
+def monte_carlo_azimuth_sigma(
+    azimuth: float, pitch: float, roll: float, spec: UnitSpec, draws: int, rng
+) -> float:
+    """The azimuth error's standard deviation when every residual of `spec` is drawn as an
+    independent normal of that 1-sigma, realised in the forward model and solved by part C.
+
+    A drift (bias) change c at position 1 leaves -c/2 in the half-difference, so c = -2 eps;
+    eta is the unit's true index error against a calibration of 0; the latitude error is
+    the latitude the solve uses minus the true one; ARW is the forward model's own noise."""
+
+    def drawn(size: float) -> np.ndarray:
+        return size * rng.standard_normal(draws)
+
+    params = UnitParams(
+        eta_deg=drawn(spec.eta_residual_deg),
+        drift_change_x_dph=-2.0 * drawn(spec.eps_x_dph),
+        drift_change_y_dph=-2.0 * drawn(spec.eps_y_dph),
+        accel_bias_change_x_g=-2.0 * drawn(spec.accel_bias_residual_g),
+        accel_bias_change_y_g=-2.0 * drawn(spec.accel_bias_residual_g),
+        arw_dpsh=spec.arw_dpsh,
+        sample_s=spec.total_sample_s / 2.0,
+    )
+    raw = forward_raw(np.full(draws, azimuth), pitch, roll, STATION_LATITUDE, params, rng)
+    used_latitude = STATION_LATITUDE + drawn(spec.latitude_error_deg)
+    measured = solve(raw, used_latitude, 0.0, 0.0).azimuth_deg
+    return float(np.std(azimuth_error_deg(measured, azimuth)))
+
+
+@pytest.mark.parametrize(("pitch", "roll"), [(0.0, 0.0), (10.0, 0.0), (-5.0, 5.0)])
+def test_predicted_sigma_matches_a_monte_carlo_of_the_forward_model_at_16_headings(pitch, roll):
+    # A sample standard deviation of n normal draws has a relative standard error of
+    # 1 / sqrt(2 (n - 1)): 0.79 % at 8,000 draws, so the 5 % tolerance is 6.3 of them.
+    draws = 8_000
+    standard_error = 1.0 / np.sqrt(2.0 * (draws - 1))
+    assert 0.05 / standard_error > 6.0
+    rng = np.random.default_rng(1313)
+    simulated = np.array(
+        [
+            monte_carlo_azimuth_sigma(h, pitch, roll, ACCEPTANCE_SPEC, draws, rng)
+            for h in HEADINGS_16
+        ]
+    )
+    predicted = error_budget(
+        HEADINGS_16, pitch, roll, STATION_LATITUDE, ACCEPTANCE_SPEC, terms_in_sigma=True
+    ).sigma_deg
+    assert np.all(np.abs(simulated / predicted - 1.0) < 0.05)
+    if pitch == roll == 0.0:
+        # At level, independent x and y residuals give a sigma that does not depend on heading
+        # (eps sqrt(cos^2 + sin^2) / (We cos phi)): the 16 simulated sigmas spread by their
+        # own sampling noise only.
+        assert simulated.std() / simulated.mean() < 3.0 * standard_error
+    # Summing the x and y terms before squaring (the old budget) swung the prediction between
+    # 0.0268 and 0.0417 deg at level; this Monte Carlo tells it apart by far more than 5 %.
+    d_eps_x, d_eps_y = drift_sensitivity(HEADINGS_16, pitch, roll, STATION_LATITUDE)
+    d_fx, d_fy = specific_force_sensitivity(HEADINGS_16, pitch, roll, STATION_LATITUDE)
+    budget = error_budget(HEADINGS_16, pitch, roll, STATION_LATITUDE, ACCEPTANCE_SPEC)
+    summed_first = np.sqrt(
+        budget.noise_sigma_deg**2
+        + ((d_eps_x + d_eps_y) * 0.005) ** 2
+        + (index_error_sensitivity(pitch, roll) * 0.005) ** 2
+        + (latitude_sensitivity(HEADINGS_16, pitch, roll) * 0.01) ** 2
+        + ((d_fx + d_fy) * 1e-4) ** 2
+    )
+    assert np.abs(simulated / summed_first - 1.0).max() > 0.15
