@@ -5,6 +5,13 @@ coordinates, C_n^b = R1(roll) R2(pitch) R3(azimuth) with R_k the frame rotation 
 A body frame turned by an angle about its own z axis is then R3(angle) C_n^b, which is how a
 unit on a table slot and the table's surveyed zero combine (`case_attitude`). Every function
 broadcasts over numpy arrays, so the emulator can turn a whole sampling window in one call.
+
+A rate table is a chain of gimbals: the outer axis turns on the base, the middle axis rides
+on the outer one and the inner axis on the middle one, carrying the platform. At the table's
+zero every gimbal frame is the base frame, and each axis turns about its own frame axis:
+azimuth about z (down), pitch about y, roll about x. The platform is then
+C = R_inner R_middle R_outer C_base, so the table's angles are the platform's 3-2-1 Euler
+angles only for ICD part B's order (outer azimuth, middle pitch, inner roll).
 """
 
 from __future__ import annotations
@@ -16,16 +23,30 @@ from bench.model import azimuth_from_rad
 
 FloatArray = NDArray[np.float64]
 
+# A table's axes from the outer gimbal to the inner one, each with its sense: +1 when a
+# positive angle turns the platform right-handed about the axis's frame axis, -1 otherwise.
+GimbalChain = tuple[tuple[str, int], ...]
+ICD_GIMBAL_CHAIN: GimbalChain = (("azimuth", 1), ("pitch", 1), ("roll", 1))  # ICD part B
+# The frame axis each table axis turns about: x = 0, y = 1, z = 2 (NED at the table's zero).
+FRAME_AXIS = {"azimuth": 2, "pitch": 1, "roll": 0}
+
+
+def frame_rotation(axis: int, angle_deg: ArrayLike) -> FloatArray:
+    """R_k(angle), k = `axis` (0 x, 1 y, 2 z): coordinates of a vector in a frame turned by
+    `angle` about that axis (right-handed); shape (..., 3, 3)."""
+    a = np.radians(np.asarray(angle_deg, dtype=np.float64))
+    c, s = np.cos(a), np.sin(a)
+    matrix = np.zeros((*a.shape, 3, 3))
+    matrix[..., axis, axis] = 1.0
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    matrix[..., i, i] = matrix[..., j, j] = c
+    matrix[..., i, j], matrix[..., j, i] = s, -s
+    return matrix
+
 
 def frame_rotation_z(angle_deg: ArrayLike) -> FloatArray:
     """R3(angle): coordinates of a vector in a frame turned by `angle` about z (right-handed)."""
-    a = np.radians(np.asarray(angle_deg, dtype=np.float64))
-    c, s = np.cos(a), np.sin(a)
-    zero, one = np.zeros_like(a), np.ones_like(a)
-    return np.stack(
-        [np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)],
-        -2,
-    )
+    return frame_rotation(2, angle_deg)
 
 
 def dcm_from_euler(azimuth_deg: ArrayLike, pitch_deg: ArrayLike, roll_deg: ArrayLike) -> FloatArray:
@@ -64,14 +85,21 @@ def case_attitude(
     table_roll: ArrayLike,
     north_offset_deg: ArrayLike,
     slot_offset_deg: ArrayLike,
+    gimbal: GimbalChain = ICD_GIMBAL_CHAIN,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """True attitude (azimuth, pitch, roll) of a unit's case from the table's read-back angles.
 
-    The table's axes are azimuth (outer), pitch, roll (inner), so its angles are a 3-2-1
-    sequence of the platform; the table's zero points at true azimuth `north_offset_deg`, which
-    adds to the outer axis. A unit on a slot is turned by `slot_offset_deg` about the platform's
-    own z axis: C_case = R3(slot) C_platform. At level this reduces to a plain sum of the three
-    azimuths; tilted, the slot turn redistributes the tilt between pitch and roll.
+    The table's zero points at true azimuth `north_offset_deg`: the base is NED turned by it
+    about down. `gimbal` lists the axes outer to inner with their senses (the table map's);
+    each turns the platform within the frame of the gimbal outside it, so
+    C_platform = R_inner R_middle R_outer R3(north_offset). With ICD part B's order (the
+    default) that is the 3-2-1 sequence of (azimuth + north_offset, pitch, roll). A unit on a
+    slot is turned by `slot_offset_deg` about the platform's own z axis:
+    C_case = R3(slot) C_platform. At level this reduces to a plain sum of the three azimuths;
+    tilted, the slot turn redistributes the tilt between pitch and roll.
     """
-    platform = dcm_from_euler(np.add(table_az, north_offset_deg), table_pitch, table_roll)
+    angles = {"azimuth": table_az, "pitch": table_pitch, "roll": table_roll}
+    platform = frame_rotation_z(north_offset_deg)
+    for axis, sense in gimbal:
+        platform = frame_rotation(FRAME_AXIS[axis], np.multiply(sense, angles[axis])) @ platform
     return euler_from_dcm(frame_rotation_z(slot_offset_deg) @ platform)

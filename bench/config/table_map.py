@@ -18,11 +18,16 @@ from typing import Annotated, ClassVar, Literal, NamedTuple
 
 from pydantic import Field, field_validator, model_validator
 
+from bench.attitude import GimbalChain
 from bench.config.loader import StrictModel, load_toml
 from bench.errors import BadInput
 
 # Outer to inner: the table's angles are the case's 3-2-1 Euler angles (ICD part B).
 AXES = ("azimuth", "pitch", "roll")
+GimbalPosition = Literal["outer", "middle", "inner"]
+GIMBAL_POSITIONS: tuple[GimbalPosition, ...] = ("outer", "middle", "inner")
+# ICD part B's chain: each axis's place when its map section does not give one.
+ICD_GIMBAL_POSITION: dict[str, GimbalPosition] = dict(zip(AXES, GIMBAL_POSITIONS, strict=True))
 
 WordOrder = Literal["big", "little"]
 RegisterType = Literal["f32", "u16", "i16", "u32", "i32"]
@@ -182,19 +187,43 @@ class Travel(StrictModel):
         return self.min_deg <= value_deg <= self.max_deg
 
 
+class Axis(Travel):
+    """One axis: its travel, its place in the gimbal chain and its sense.
+
+    `gimbal` None takes ICD part B's place (azimuth outer, pitch middle, roll inner). `sense`
+    -1: a positive angle turns the platform left-handed about the axis (azimuth about down,
+    pitch about the platform's y, roll about its x), i.e. the other way than the ICD's.
+    """
+
+    gimbal: GimbalPosition | None = None
+    sense: Literal[1, -1] = 1
+
+
 class Axes(StrictModel):
     """Which axes the table has: azimuth always, pitch and roll when their travel is given."""
 
-    azimuth: Travel
-    pitch: Travel | None = None
-    roll: Travel | None = None
+    azimuth: Axis
+    pitch: Axis | None = None
+    roll: Axis | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(axis for axis in AXES if getattr(self, axis) is not None)
 
-    def travel(self, axis: str) -> Travel:
+    def travel(self, axis: str) -> Axis:
         return getattr(self, axis)
+
+    def gimbal_position(self, axis: str) -> GimbalPosition:
+        """Where a present axis sits in the chain: its map's `gimbal`, else ICD part B's."""
+        return self.travel(axis).gimbal or ICD_GIMBAL_POSITION[axis]
+
+    @property
+    def gimbal_chain(self) -> GimbalChain:
+        """(axis, sense) from the outer gimbal to the inner one, for `case_attitude`. An axis
+        the table lacks always reads 0, an identity turn: it goes last, with sense +1."""
+        present = sorted(self.names, key=lambda a: GIMBAL_POSITIONS.index(self.gimbal_position(a)))
+        absent = [axis for axis in AXES if axis not in self.names]
+        return tuple((a, self.travel(a).sense) for a in present) + tuple((a, 1) for a in absent)
 
 
 CoilAddress = Annotated[int, Field(ge=0, le=65535)]
@@ -330,6 +359,14 @@ class TableMap(StrictModel):
 
     def inconsistencies(self) -> Iterator[tuple[str, object, str]]:
         """(key, value, problem) for each rule across sections that the map breaks."""
+        holder: dict[str, str] = {}
+        for axis in self.axes.names:
+            position = self.axes.gimbal_position(axis)
+            if position in holder:
+                implied = "" if self.axes.travel(axis).gimbal else " (ICD part B's, not given)"
+                problem = f"also the place of axes.{holder[position]}{implied}"
+                yield f"axes.{axis}.gimbal", position, problem
+            holder.setdefault(position, axis)
         for section in ("holding", "input"):
             owner: dict[int, str] = {}
             for name, reg in getattr(self, section).fields.items():

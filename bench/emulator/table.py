@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from enum import Enum
 
+from bench.attitude import ICD_GIMBAL_CHAIN, GimbalChain
 from bench.config.table_map import (
     AXES,
     Command,
@@ -154,11 +155,15 @@ class TableSimulator:
         rate_limit_dps: float = ICD_RATE_LIMIT_DPS,
         slew_dps: float = ICD_SLEW_DPS,
         history: int = 4096,
+        gimbal: GimbalChain = ICD_GIMBAL_CHAIN,
     ):
         if "azimuth" not in axes or not set(axes) <= set(AXES):
             raise ValueError(f"axes must include azimuth and come from {AXES}, not {axes}")
         self._clock = clock
         self.axes = tuple(axis for axis in AXES if axis in axes)
+        # The axes' order and senses from outer to inner: what the platform's attitude is made
+        # of (`bench.attitude.case_attitude`); the motion physics below does not depend on it.
+        self.gimbal = gimbal
         self._limits = {axis: limits[axis] for axis in self.axes}
         self._rate_limit_dps = rate_limit_dps
         self._lock = threading.RLock()
@@ -178,7 +183,8 @@ class TableSimulator:
 
     @classmethod
     def from_map(cls, clock: InstrumentClock, table_map: TableMap) -> TableSimulator:
-        """The table a map file describes: its axes, travel, rate limit, slew and coils."""
+        """The table a map file describes: its axes, gimbal chain, travel, rate limit, slew
+        and coils."""
         travel = {axis: table_map.axes.travel(axis) for axis in table_map.axes.names}
         return cls(
             clock,
@@ -188,6 +194,7 @@ class TableSimulator:
             power_coils=len(table_map.coils.addresses) if table_map.coils else 1,
             rate_limit_dps=table_map.rate_limit_dps,
             slew_dps=table_map.slew_default_dps,
+            gimbal=table_map.axes.gimbal_chain,
         )
 
     # --- setpoints (holding registers) ---

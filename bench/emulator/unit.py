@@ -651,7 +651,12 @@ class EmulatedUnit:
         instants = physics.sample_instants(start, physics.samples_per_position(m.sample_ms))
         table = np.array([self._table.attitude_at(float(ti)) for ti in instants]).reshape(-1, 3)
         case = case_attitude(
-            table[:, 0], table[:, 1], table[:, 2], self.north_offset_deg, self.slot_offset_deg
+            table[:, 0],
+            table[:, 1],
+            table[:, 2],
+            self.north_offset_deg,
+            self.slot_offset_deg,
+            self._table.gimbal,
         )
         return physics.simulate_position(
             position,

@@ -21,10 +21,12 @@ ANGLE_KEYS = ("azimuth_deg", "pitch_deg", "roll_deg")
 
 @dataclass(frozen=True)
 class Geometry:
-    """Where a unit sits: the table's surveyed north offset and the unit's slot offset."""
+    """Where a unit sits: the table's surveyed north offset, the unit's slot offset and the
+    table's gimbal chain (its map's axis order and senses)."""
 
     north_offset_deg: float
     slot_offset_deg: float
+    gimbal: attitude.GimbalChain = attitude.ICD_GIMBAL_CHAIN
 
 
 def wrap_half_open(angle_deg: float) -> float:
@@ -44,6 +46,7 @@ def truth_attitude(table: Mapping[str, float], geometry: Geometry) -> dict[str, 
         table["roll_deg"],
         geometry.north_offset_deg,
         geometry.slot_offset_deg,
+        geometry.gimbal,
     )
     return angles(azimuth, pitch, roll)
 

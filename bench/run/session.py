@@ -131,6 +131,12 @@ def _report_header(
                 "map": str(station.table.map),
                 "north_offset_deg": station.table.north_offset_deg,
                 "axes": list(table_map.axes.names),
+                # Outer to inner: the chain the truth was composed in.
+                "gimbal": [
+                    {"axis": axis, "sense": sense}
+                    for axis, sense in table_map.axes.gimbal_chain
+                    if table_map.has_axis(axis)
+                ],
             },
             "units": [unit.model_dump() for unit in station.units],
         },
@@ -241,7 +247,11 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 UnitSession(
                     unit.slot,
                     driver,
-                    evaluate.Geometry(station.table.north_offset_deg, unit.slot_offset_deg),
+                    evaluate.Geometry(
+                        station.table.north_offset_deg,
+                        unit.slot_offset_deg,
+                        table_map.axes.gimbal_chain,
+                    ),
                 )
                 for unit, driver in zip(station.units, drivers, strict=True)
             ]

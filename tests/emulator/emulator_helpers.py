@@ -249,16 +249,28 @@ def raw_port(path: str) -> Iterator[RawPort]:
         port.close()
 
 
+# ICD part B's gimbals, outer to inner, each (axis, sense); and the intrinsic axis each turns.
+ICD_PART_B_GIMBALS = (("azimuth", 1), ("pitch", 1), ("roll", 1))
+SCIPY_AXIS = {"azimuth": "Z", "pitch": "Y", "roll": "X"}
+
+
 def scipy_case_attitude(
-    table_deg: tuple[float, float, float], north_offset_deg: float, slot_offset_deg: float
+    table_deg: tuple[float, float, float],
+    north_offset_deg: float,
+    slot_offset_deg: float,
+    gimbals: tuple[tuple[str, int], ...] = ICD_PART_B_GIMBALS,
 ) -> tuple[float, float, float]:
     """The case's 3-2-1 angles by an independent composition: scipy rotations, body to NED.
 
-    The platform is the table's intrinsic z-y-x turn from true north (azimuth plus the
-    table's north offset); the case is the platform turned about its own z by the slot offset.
+    From true north the base is turned by the table's north offset about down; each gimbal,
+    outer to inner, is an intrinsic turn about its own axis by its angle times its sense (for
+    ICD part B: the intrinsic z-y-x turn of azimuth plus north offset, pitch, roll); the case
+    is the platform turned about its own z by the slot offset.
     """
-    azimuth, pitch, roll = table_deg
-    platform = Rotation.from_euler("ZYX", [azimuth + north_offset_deg, pitch, roll], degrees=True)
+    angle = dict(zip(("azimuth", "pitch", "roll"), table_deg, strict=True))
+    platform = Rotation.from_euler("Z", north_offset_deg, degrees=True)
+    for axis, sense in gimbals:
+        platform = platform * Rotation.from_euler(SCIPY_AXIS[axis], sense * angle[axis], True)
     case = platform * Rotation.from_euler("Z", slot_offset_deg, degrees=True)
     yaw, theta, gamma = case.as_euler("ZYX", degrees=True)
     return float(np.mod(yaw, 360.0)), float(theta), float(gamma)

@@ -8,7 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from bench.attitude import case_attitude, dcm_from_euler, euler_from_dcm, frame_rotation_z
+from bench.attitude import (
+    case_attitude,
+    dcm_from_euler,
+    euler_from_dcm,
+    frame_rotation,
+    frame_rotation_z,
+)
 
 azimuths = st.floats(0.0, 359.999)
 tilts = st.floats(-60.0, 60.0)
@@ -74,3 +80,48 @@ def test_vectorised_over_a_window() -> None:
         one = scipy_case_attitude((float(a), 5.0, -3.0), 1.5, 30.0)
         assert abs(angle_error(float(az[i]), one[0])) < 1e-9
         np.testing.assert_allclose([pitch[i], roll[i]], one[1:], atol=1e-9)
+
+
+# Outer pitch, middle roll, inner azimuth: a table whose azimuth axis rides on the tilts.
+INNER_AZIMUTH = (("pitch", 1), ("roll", 1), ("azimuth", 1))
+chains = st.permutations(["azimuth", "pitch", "roll"]).flatmap(
+    lambda order: st.tuples(*(st.tuples(st.just(a), st.sampled_from([1, -1])) for a in order))
+)
+
+
+@settings(max_examples=80, deadline=None)
+@given(azimuths, st.floats(-30.0, 30.0), st.floats(-30.0, 30.0), offsets, offsets, chains)
+def test_case_attitude_follows_any_gimbal_order_and_sense(
+    azimuth: float, pitch: float, roll: float, north: float, slot: float, gimbals
+) -> None:
+    expected = scipy_case_attitude((azimuth, pitch, roll), north, slot, gimbals)
+    got = [float(v) for v in case_attitude(azimuth, pitch, roll, north, slot, gimbals)]
+    assert abs(angle_error(got[0], expected[0])) < 1e-9
+    np.testing.assert_allclose(got[1:], expected[1:], atol=1e-9)
+
+
+def test_inner_azimuth_table_by_hand() -> None:
+    """Nose up 10 deg on the outer axis, then a quarter turn on the tilted inner azimuth axis:
+    the case's x is the tilted platform's y (east, level) and its y the platform's -x (south,
+    10 deg down): azimuth 90, pitch 0, roll +10, where ICD part B's order reads (90, 10, 0)."""
+    az, pitch, roll = case_attitude(90.0, 10.0, 0.0, 0.0, 0.0, INNER_AZIMUTH)
+    assert np.isclose(float(az), 90.0) and abs(float(pitch)) < 1e-12
+    assert np.isclose(float(roll), 10.0)
+    # Explicit matrices, NED to case: R3(90) R1(0) R2(10).
+    east, south_down = [0.0, 1.0, 0.0], [-np.cos(np.radians(10)), 0.0, np.sin(np.radians(10))]
+    explicit = frame_rotation(2, 90.0) @ frame_rotation(0, 0.0) @ frame_rotation(1, 10.0)
+    np.testing.assert_allclose(explicit[:2], [east, south_down], atol=1e-15)
+
+
+def test_negative_sense_turns_the_axis_the_other_way() -> None:
+    plus = case_attitude(20.0, 7.0, -4.0, 3.0, 0.0, (("azimuth", -1), ("pitch", 1), ("roll", -1)))
+    minus = case_attitude(-20.0, 7.0, 4.0, 3.0, 0.0)
+    np.testing.assert_allclose([float(v) for v in plus], [float(v) for v in minus], atol=1e-12)
+
+
+def test_frame_rotation_about_each_axis_is_a_frame_turn() -> None:
+    """A frame turned +90 deg about x sees the old y along its -z; cyclically for y and z."""
+    x, y, z = np.eye(3)
+    np.testing.assert_allclose(frame_rotation(0, 90.0) @ y, -z, atol=1e-15)
+    np.testing.assert_allclose(frame_rotation(1, 90.0) @ z, -x, atol=1e-15)
+    np.testing.assert_allclose(frame_rotation(2, 90.0) @ x, -y, atol=1e-15)

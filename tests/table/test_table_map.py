@@ -3,6 +3,7 @@ bad map file is one BadInput line naming the file, the key and the value."""
 
 from __future__ import annotations
 
+import re
 import struct
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from bench.config.table_map import (
     StatusBit,
     load_table_map,
 )
+from bench.emulator.clock import InstrumentClock
+from bench.emulator.table import TableSimulator
 from bench.errors import BadInput
 
 # ICD part B, typed from its tables: name -> (address, type).
@@ -54,6 +57,8 @@ def test_default_map_is_icd_part_b(default_map):
     }
     assert travel == {"azimuth": (0, 360), "pitch": (-30, 30), "roll": (-30, 30)}
     assert (m.slew_default_dps, m.rate_limit_dps) == (20.0, 100.0)
+    # Outer azimuth, middle pitch, inner roll, every axis in its positive sense.
+    assert m.axes.gimbal_chain == (("azimuth", 1), ("pitch", 1), ("roll", 1))
     assert dict(m.modes.items()) == {Mode.STOP: 0, Mode.POSITION: 1, Mode.RATE: 2}
     assert dict(m.commands.items()) == {
         Command.GO: 1,
@@ -81,6 +86,42 @@ def test_azimuth_only_map_has_no_tilt(azimuth_only_map):
     assert m.axes.names == ("azimuth",)
     assert not m.has_axis("pitch") and not m.has_axis("roll")
     assert m.coils.per_slot and m.coils.addresses == (16, 17)
+
+
+def axis_key(text: str, axis: str, key: str, value: str) -> str:
+    """`text` with `key` of section [axes.<axis>] set to `value` (the key must be there)."""
+    pattern = rf"(\[axes\.{axis}\][^\[]*?\n{key} = )[^\n]*"
+    changed, count = re.subn(pattern, lambda m: m.group(1) + value, text, count=1)
+    assert count == 1, f"no {key} in [axes.{axis}]"
+    return changed
+
+
+def test_a_map_states_its_gimbal_order_and_senses(tmp_path: Path, tables_dir: Path):
+    text = (tables_dir / "default.toml").read_text()
+    for axis, place in (("azimuth", "inner"), ("pitch", "outer"), ("roll", "middle")):
+        text = axis_key(text, axis, "gimbal", f'"{place}"')
+    path = tmp_path / "inner-azimuth.toml"
+    path.write_text(axis_key(text, "azimuth", "sense", "-1"))
+    table_map = load_table_map(path)
+    assert table_map.axes.gimbal_chain == (("pitch", 1), ("roll", 1), ("azimuth", -1))
+    simulator = TableSimulator.from_map(InstrumentClock(1.0), table_map)
+    assert simulator.gimbal == table_map.axes.gimbal_chain
+
+
+def test_a_map_without_gimbal_keys_is_icd_part_b_and_a_clash_names_the_implied_place(
+    tmp_path: Path, tables_dir: Path
+):
+    text = re.sub(r"\n(gimbal|sense) = [^\n]*", "", (tables_dir / "default.toml").read_text())
+    path = tmp_path / "table.toml"
+    path.write_text(text)
+    assert load_table_map(path).axes.gimbal_chain == (("azimuth", 1), ("pitch", 1), ("roll", 1))
+    path.write_text(text.replace("max_deg = 360.0\n", 'max_deg = 360.0\ngimbal = "inner"\n'))
+    with pytest.raises(BadInput) as caught:
+        load_table_map(path)
+    assert str(caught.value) == (
+        f"{path}: axes.roll.gimbal: also the place of axes.azimuth (ICD part B's, not given)"
+        " (value: 'inner')"
+    )
 
 
 def test_float32_is_high_word_first():
@@ -137,7 +178,12 @@ def test_register_round_trip(kind, order, value):
             "holding.command.address",
             "9",
         ),
-        ("[axes.roll]\nmin_deg = -30.0\nmax_deg = 30.0", "", "holding.target_roll_deg", "4"),
+        (
+            '[axes.roll]\nmin_deg = -30.0\nmax_deg = 30.0\ngimbal = "inner"\nsense = 1',
+            "",
+            "holding.target_roll_deg",
+            "4",
+        ),
         (
             'status = { address = 8, type = "u16" }',
             'status = { address = 8, type = "i16" }',
@@ -151,6 +197,9 @@ def test_register_round_trip(kind, order, value):
             "holding.rate_dps.scale",
             "0.0",
         ),
+        ('gimbal = "middle"', 'gimbal = "outer"', "axes.pitch.gimbal", "'outer'"),
+        ('gimbal = "middle"', 'gimbal = "top"', "axes.pitch.gimbal", "'top'"),
+        ('gimbal = "middle"\nsense = 1', 'gimbal = "middle"\nsense = 2', "axes.pitch.sense", "2"),
     ],
 )
 def test_bad_map_names_file_key_and_value(tmp_path: Path, tables_dir: Path, old, new, key, value):
