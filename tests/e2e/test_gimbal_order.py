@@ -86,6 +86,7 @@ def test_an_inner_azimuth_table_gets_its_own_truth_and_a_good_unit_passes(bench_
     table = report["station"]["table"]
     assert table["gimbal"] == [{"axis": a, "sense": 1} for a in ("pitch", "roll", "azimuth")]
     north = table["north_offset_deg"]
+    assert report["station"]["units"][0]["slot_offset_deg"] == 0.0  # the case is the platform
     limits = report["plan"]["limits"]
     records = [m for m in report["units"][0]["measurements"] if m["step"] == "orientation"]
     assert len(records) == 8
