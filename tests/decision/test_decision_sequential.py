@@ -1,0 +1,150 @@
+"""The truncated SPRT: its boundaries against Wald's closed form and the normal likelihood,
+its decisions on constructed errors, and its risks in a seeded Monte Carlo."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from bench.decision.rules import AccuracyLimits, Decision
+from bench.decision.sequential import (
+    Reason,
+    SequentialDesign,
+    decide,
+    decision_path,
+    sequential_codes,
+    wald_boundaries,
+)
+
+LIMITS = AccuracyLimits(rms_deg=0.1, mean_deg=0.05, max_abs_deg=0.3, confidence=0.9)
+DESIGN = SequentialDesign(full_orientations=20)
+
+
+def with_sum_of_squares(sum_sq: float, n: int) -> np.ndarray:
+    """n errors of alternating sign (mean 0) whose squares add up to sum_sq."""
+    return math.sqrt(sum_sq / n) * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+
+
+def normal_llr(errors: np.ndarray, sigma0: float, sigma1: float) -> float:
+    return float(np.sum(norm.logpdf(errors, 0, sigma1) - norm.logpdf(errors, 0, sigma0)))
+
+
+def test_wald_thresholds_are_the_closed_form() -> None:
+    bounds = wald_boundaries(DESIGN, 0.1)
+    assert bounds.log_a == pytest.approx(math.log(0.95 / 0.01))
+    assert bounds.log_b == pytest.approx(math.log(0.05 / 0.99))
+
+
+@pytest.mark.parametrize("n", [4, 8, 12, 16])
+def test_boundaries_in_squares_are_where_the_normal_likelihood_ratio_meets_wald(n: int) -> None:
+    bounds = wald_boundaries(DESIGN, 0.1)
+    at_fail = with_sum_of_squares(bounds.fail_above(n), n)
+    assert normal_llr(at_fail, 0.05, 0.1) == pytest.approx(bounds.log_a, abs=1e-9)
+    if bounds.pass_below(n) > 0:
+        at_pass = with_sum_of_squares(bounds.pass_below(n), n)
+        assert normal_llr(at_pass, 0.05, 0.1) == pytest.approx(bounds.log_b, abs=1e-9)
+
+
+def test_looks_are_block_ends_and_the_truncation() -> None:
+    assert DESIGN.looks() == [4, 8, 12, 16, 20]
+    assert SequentialDesign(full_orientations=22).looks() == [4, 8, 12, 16, 20, 22]
+
+
+def test_a_design_that_cannot_work_is_refused() -> None:
+    for bad in ({"good_rms_ratio": 1.0}, {"alpha": 0.6, "beta": 0.5}, {"min_orientations": 0}):
+        with pytest.raises(ValueError):
+            SequentialDesign(full_orientations=20, **bad)
+
+
+def test_just_inside_the_pass_boundary_passes_just_outside_continues() -> None:
+    bounds = wald_boundaries(DESIGN, 0.1)
+    inside = decide(with_sum_of_squares(bounds.pass_below(8) * 0.999, 8), DESIGN, LIMITS)
+    outside = decide(with_sum_of_squares(bounds.pass_below(8) * 1.001, 8), DESIGN, LIMITS)
+    assert (inside.decision, inside.reason) == ("pass", "rms_good")
+    assert (outside.decision, outside.reason) == ("continue", "undecided")
+    assert inside.llr <= inside.llr_pass_below < outside.llr
+
+
+def test_reaching_the_fail_boundary_fails() -> None:
+    bounds = wald_boundaries(DESIGN, 0.1)
+    entry = decide(with_sum_of_squares(bounds.fail_above(4) * 1.001, 4), DESIGN, LIMITS)
+    assert (entry.decision, entry.reason) == ("fail", "rms_bad")
+
+
+def test_a_max_error_fails_at_once_even_before_the_minimum() -> None:
+    design = replace(DESIGN, min_orientations=8)
+    errors = np.array([0.0, 0.0, 0.35, 0.0])
+    entry = decide(errors, design, LIMITS)
+    assert (entry.decision, entry.reason) == ("fail", "max_abs")
+    assert decide(np.zeros(4), design, LIMITS).reason == "too_few"
+
+
+def test_a_mean_proven_beyond_its_limit_fails_early() -> None:
+    # RMS 0.07 sits between the boundaries at 8; the mean 0.07 is far beyond 0.05.
+    errors = 0.07 + with_sum_of_squares(8 * 0.001**2, 8)
+    entry = decide(errors, DESIGN, LIMITS)
+    assert (entry.decision, entry.reason) == ("fail", "mean_bad")
+
+
+def test_a_pass_also_needs_the_guarded_rule() -> None:
+    # RMS 0.0455 passes the SPRT at 8, but the mean 0.038 with a std of 0.0267 has the bound
+    # 0.038 + 1.415 * 0.0267 / sqrt(8) = 0.0514 > 0.05: not proven, so the test goes on.
+    errors = 0.038 + with_sum_of_squares(8 * 0.025**2, 8)
+    entry = decide(errors, DESIGN, LIMITS)
+    assert entry.sum_sq_deg2 <= entry.pass_below_deg2
+    assert entry.decision == "continue"
+
+
+def test_undecided_at_the_full_list_gets_the_fixed_sample_rule() -> None:
+    # RMS 0.08 at every look: inside the boundaries (at 16: 0.1024 < 0.1043 deg^2), and at
+    # 20 within the limit but its bound 0.08 * 1.2678 = 0.1014 is not: marginal.
+    errors = with_sum_of_squares(20 * 0.08**2, 20)
+    path = decision_path(errors, DESIGN, LIMITS)
+    assert [entry.orientations for entry in path] == [4, 8, 12, 16, 20]
+    assert [entry.decision for entry in path[:-1]] == ["continue"] * 4
+    assert (path[-1].decision, path[-1].reason) == ("marginal", "truncation")
+    assert path[-1].pass_below_deg2 is None
+    simple_end = decision_path(errors, replace(DESIGN, rule="simple"), LIMITS)[-1]
+    assert simple_end.decision == "pass"
+
+
+def test_the_path_stops_at_the_first_decision_and_is_json_ready() -> None:
+    errors = np.concatenate([np.zeros(8), np.full(12, 0.25)])
+    path = decision_path(errors, DESIGN, LIMITS)
+    assert [entry.decision for entry in path] == ["continue", "pass"]
+    json.dumps([entry.as_dict() for entry in path])
+
+
+def test_the_array_form_agrees_with_the_path() -> None:
+    rng = np.random.default_rng(31)
+    errors = 0.08 * rng.standard_normal((200, 20))
+    decision, reason, stopped = sequential_codes(errors, DESIGN, LIMITS)
+    rows = zip(errors[:40], decision[:40], reason[:40], stopped[:40], strict=True)
+    for row, code, why, n in rows:
+        last = decision_path(row, DESIGN, LIMITS)[-1]
+        assert (last.decision, last.reason, last.orientations) == (
+            Decision(int(code)).label,
+            Reason(int(why)).label,
+            n,
+        )
+
+
+def test_risks_of_a_long_truncation_stay_within_walds_bounds() -> None:
+    # Barely truncated (100 orientations), independent normal errors: Wald's inequalities
+    # alpha' <= alpha / (1 - beta) and beta' <= beta / (1 - alpha) hold with block looks.
+    design = replace(DESIGN, full_orientations=100)
+    limits = replace(LIMITS, mean_deg=10.0, max_abs_deg=10.0)
+    rng = np.random.default_rng(32)
+    runs = 4_000
+    for sigma, wrong, bound in (
+        (0.05, Decision.FAIL, 0.01 / 0.95),
+        (0.10, Decision.PASS, 0.05 / 0.99),
+    ):
+        decision, _, _ = sequential_codes(sigma * rng.standard_normal((runs, 100)), design, limits)
+        rate = float(np.mean(decision == wrong))
+        assert rate <= bound + 3 * math.sqrt(bound * (1 - bound) / runs)
