@@ -151,6 +151,21 @@ def batch_figures(seconds: np.ndarray) -> dict:
     }
 
 
+def emulated_least_allowed_minutes(today: StepTimes) -> dict | None:
+    """The same figure measured from an emulated run's report by run_efficiency_perf.py
+    (which leaves out the commanded self-test), beside the model, when that report exists."""
+    measured = ROOT / "reports" / "perf" / "run_efficiency.json"
+    if not measured.exists():
+        return None
+    result = json.loads(measured.read_text())["results"][0]
+    least_s = result["runs"][0]["least_allowed_wall_s"] * result["time_scale"]
+    return {
+        "source": "reports/perf/run_efficiency.json, least_allowed_wall_s x time_scale",
+        "plan": result["plan"],
+        "minutes_with_self_test": (least_s + today.self_test_s) / 60.0,
+    }
+
+
 def exact_batch_figures(seconds: float) -> dict:
     """The fixed plan's batch is the same every time: no Monte Carlo error."""
     minutes = seconds / 60.0
@@ -175,10 +190,20 @@ def batches(plan, profile, design, blocks, error_model, limits, rng) -> dict:
         "true_rms_ratio": 0.5,
         "error_model": "heading_dependent",
         "batches": RUNS,
+        "time_model": "bench.decision.batch_time: power-on to READY, each measurement's "
+        "2 x sample + indexing + computing, each move at the slew plus the in-position dwell "
+        "and the plan's settle, the commanded self-test, motion and tilt alarm; a batch "
+        "measures as many orientations as its slowest unit needs",
+        "not_counted": "the bench's own overhead (about 2 %, run_efficiency.json) and the "
+        "time to load and unload units",
+        "shortest_steps": "the power-on result is the first orientation's measurement (the "
+        "table stands there before power-on) and the motion check samples 1 s (ICD A.3's "
+        "shortest MEASURE), as issue 13 asks; today_steps: as the sequencer does now",
         "fixed_plan_today": {
             "orientations": design.full_orientations,
             "assumptions": today.as_dict(),
             **exact_batch_figures(batch_seconds(fixed_tour, len(fixed_tour), today, alarm)),
+            "emulated_run": emulated_least_allowed_minutes(today),
         },
     }
     for rule in ("guarded", "simple"):

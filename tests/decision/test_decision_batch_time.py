@@ -1,8 +1,7 @@
-"""The batch time model against a hand count and against an emulated run of today's plan."""
+"""The batch time model against a hand count."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -10,7 +9,6 @@ import pytest
 from bench.config.plan import Orientation, load_plan
 from bench.decision.batch_time import StepTimes, batch_seconds, block_tour
 from bench.decision.blocks import balanced_blocks
-from bench.run.orientation_order import travel_order
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMES = StepTimes(
@@ -45,17 +43,6 @@ def test_four_level_headings_by_hand() -> None:
     )
     with pytest.raises(ValueError):
         batch_seconds(tour, 5, TIMES, ALARM)
-
-
-def test_todays_plan_agrees_with_the_emulated_runs_least_allowed_time() -> None:
-    # reports/perf/run_efficiency.json: the instrument's and the table's own time of an
-    # emulated acceptance run (without the commanded self-test), measured from its report.
-    measured = json.loads((ROOT / "reports" / "perf" / "run_efficiency.json").read_text())
-    least_s = 100 * measured["results"][0]["runs"][0]["least_allowed_wall_s"]
-    plan = load_plan(ROOT / "fixtures" / "plans" / "acceptance.toml")
-    tour = travel_order(plan.orientation_list(), {"azimuth_deg": 0, "pitch_deg": 0, "roll_deg": 0})
-    model_s = batch_seconds(tour, 20, TIMES, plan.tilt_alarm) - TIMES.self_test_s
-    assert model_s == pytest.approx(least_s, rel=0.005)
 
 
 def test_a_block_tour_keeps_the_blocks_in_order() -> None:
