@@ -56,6 +56,8 @@ OUTPUT = ROOT / "reports" / "perf" / "decision.json"
 RUNS = 20_000
 SEED = 20261217
 RATIOS = [round(0.3 + 0.1 * i, 1) for i in range(13)]
+BIAS_RATIOS = [0.0, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4]
+OTHER_RMS_RATIO = 0.35  # a good unit's scatter beside a bias: the good profile's 0.035 deg
 # Issue 13 gives the mean its own limit in the shipped plan; the plan file is changed apart.
 MEAN_LIMIT_DEG = 0.05
 UNITS_PER_BATCH = 4
@@ -252,15 +254,20 @@ def wald_summary(design: SequentialDesign, limits: AccuracyLimits) -> dict:
     }
 
 
-def confidence_sensitivity(design, error_model, limits, rng) -> list:
-    """The shipped design with a 95 % truncation rule instead of the plan's 90 %."""
-    stricter = replace(limits, confidence=0.95)
+def confidence_sensitivity(design, error_model, limits, rng) -> dict:
+    """The shipped design with its looks' bounds at the plan's confidence (90 %) instead of
+    1 - beta (95 %): RMS points, and a bias at 0.6 and 1.0 x the mean limit."""
+    at_plan = replace(design, confidence=limits.confidence)
     points = []
     for ratio in (0.5, 1.0, 1.2):
         errors = error_model.draw(rng, RUNS, ratio * limits.rms_deg)
-        point = oc_point(errors, design, stricter)
+        point = oc_point(errors, at_plan, limits)
         points.append({"rms_ratio": ratio, "sequential_guarded": point["sequential_guarded"]})
-    return points
+    for ratio in (0.6, 1.0):
+        errors = error_model.draw(rng, RUNS, OTHER_RMS_RATIO * limits.rms_deg)
+        point = oc_point(errors + ratio * limits.mean_deg, at_plan, limits)
+        points.append({"bias_ratio": ratio, "sequential_guarded": point["sequential_guarded"]})
+    return {"design_confidence": at_plan.confidence, "points": points}
 
 
 def alternative_blocks(block_size: int, rng: np.random.Generator) -> dict:
@@ -281,6 +288,17 @@ def alternative_blocks(block_size: int, rng: np.random.Generator) -> dict:
     }
 
 
+def mean_check(design, error_model, limits, rng) -> dict:
+    """A constant bias (north offset, mounting) on top of a good unit's other errors: what
+    the mean check with its t-based bound accepts, against the bias over the mean limit."""
+    other_rms = OTHER_RMS_RATIO * limits.rms_deg
+    points = []
+    for ratio in BIAS_RATIOS:
+        errors = error_model.draw(rng, RUNS, other_rms) + ratio * limits.mean_deg
+        points.append({"bias_ratio": ratio, **oc_point(errors, design, limits)})
+    return {"other_errors_rms_deg": other_rms, "error_model": "heading_dependent", "points": points}
+
+
 def main() -> None:
     started = time.monotonic()
     plan, station, profile, design, blocks, error_model, limits = plan_setting()
@@ -299,7 +317,11 @@ def main() -> None:
             "mean_limit_note": "issue 13's shipped value; the plan file still says "
             f"{plan.limits.azimuth_mean_deg}",
         },
-        "design": {**design.__dict__, "looks": design.looks()},
+        "design": {
+            **design.__dict__,
+            "looks": design.looks(),
+            "looks_confidence": design.rule_limits(limits).confidence,
+        },
         "blocks": [[[o.azimuth_deg, o.pitch_deg, o.roll_deg] for o in block] for block in blocks],
         "error_model": {
             "heading_dependent": {
@@ -322,7 +344,8 @@ def main() -> None:
         "wald": wald_summary(design, limits),
         "operating_characteristic": curves,
         "goals": {name: goals(curve, design) for name, curve in curves.items()},
-        "truncation_confidence_0.95": confidence_sensitivity(design, error_model, limits, rng),
+        "mean_check": mean_check(design, error_model, limits, rng),
+        "looks_at_plan_confidence": confidence_sensitivity(design, error_model, limits, rng),
         "batch": batches(plan, profile, design, blocks, error_model, limits, rng),
         "alternative_block_size_2": alternative_blocks(2, rng),
     }

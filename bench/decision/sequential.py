@@ -23,7 +23,7 @@ check proven). Derivation, risks and the Monte Carlo behind them: docs/decision.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from enum import IntEnum
 from typing import Any
 
@@ -64,6 +64,10 @@ class SequentialDesign:
     block_size: int = 4
     min_orientations: int = 4
     rule: str = "guarded"  # the fixed-sample rule at truncation and behind every pass
+    # The confidence of that rule's bounds at every look. None: the plan's, but at least
+    # 1 - beta, because at the truncation the guarded rule alone accepts a unit at the bad
+    # RMS with probability 1 - confidence (docs/decision.md).
+    confidence: float | None = None
 
     def __post_init__(self) -> None:
         if not 0 < self.good_rms_ratio < self.bad_rms_ratio:
@@ -76,6 +80,14 @@ class SequentialDesign:
             raise ValueError("min_orientations must be between 1 and the full list")
         if self.rule not in RULES:
             raise ValueError(f"rule must be one of {', '.join(RULES)}, not {self.rule!r}")
+        if self.confidence is not None and not 0 < self.confidence < 1:
+            raise ValueError("confidence must be in (0, 1)")
+
+    def rule_limits(self, limits: AccuracyLimits) -> AccuracyLimits:
+        """The plan's limits with the confidence this design's looks use."""
+        if self.confidence is not None:
+            return replace(limits, confidence=self.confidence)
+        return replace(limits, confidence=max(limits.confidence, 1.0 - self.beta))
 
     def looks(self) -> list[int]:
         """The orientation counts after which the test decides: every complete block, and
@@ -130,6 +142,7 @@ def _look(
     """(Decision, Reason) for each row of errors (..., n) at a look after n errors."""
     n = errors.shape[-1]
     shape = errors.shape[:-1]
+    limits = design.rule_limits(limits)
     decision = np.full(shape, Decision.CONTINUE, dtype=np.int8)
     reason = np.full(shape, Reason.TOO_FEW, dtype=np.int8)
 

@@ -148,3 +148,32 @@ def test_risks_of_a_long_truncation_stay_within_walds_bounds() -> None:
         decision, _, _ = sequential_codes(sigma * rng.standard_normal((runs, 100)), design, limits)
         rate = float(np.mean(decision == wrong))
         assert rate <= bound + 3 * math.sqrt(bound * (1 - bound) / runs)
+
+
+def test_looks_use_at_least_one_minus_beta_unless_the_design_says_otherwise() -> None:
+    # RMS 0.077 at every look: undecided through 16; at 20 its bound is 0.0976 at 90 % but
+    # 0.1045 at 95 % (= 1 - beta, the default): marginal, unless the design asks for 90 %.
+    errors = with_sum_of_squares(20 * 0.077**2, 20)
+    assert DESIGN.rule_limits(LIMITS).confidence == pytest.approx(0.95)
+    assert decision_path(errors, DESIGN, LIMITS)[-1].decision == "marginal"
+    at_plan = replace(DESIGN, confidence=0.9)
+    assert decision_path(errors, at_plan, LIMITS)[-1].decision == "pass"
+
+
+def test_a_mean_at_its_limit_is_accepted_within_the_bonferroni_bound_of_the_looks() -> None:
+    # Each look where a pass is possible may wrongly prove the mean with probability up to
+    # 1 - confidence: over the five looks at 95 % at most 25 %. Stricter looks accept less.
+    rng = np.random.default_rng(33)
+    runs = 3_000
+    errors = 0.05 + 0.035 * rng.standard_normal((runs, 20))
+    accepted = {
+        confidence: float(
+            np.mean(
+                sequential_codes(errors, replace(DESIGN, confidence=confidence), LIMITS)[0]
+                == Decision.PASS
+            )
+        )
+        for confidence in (0.90, 0.95)
+    }
+    assert accepted[0.95] <= 5 * 0.05
+    assert accepted[0.95] < accepted[0.90]
