@@ -18,6 +18,10 @@ from bench.errors import BenchError, RunAborted
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("bench.run.cli", "run a test plan against the units on the table"),
     "calibrate": ("bench.calibrate_cli", "estimate eta and mu, optionally write and verify"),
+    "characterize": (
+        "bench.characterize_cli",
+        "gyro and accelerometer noise from the Allan deviation of the unit's samples",
+    ),
     "emulate": ("bench.emulator.cli", "start the emulated north finder(s) and rate table"),
     "decode": ("protocol.decode", "decode a serial capture or raw dump to JSON lines"),
     "results": ("bench.db.cli", "list or export results from the results database"),

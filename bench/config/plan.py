@@ -157,6 +157,28 @@ class UnitSpec(StrictModel):
     """Angle random walk, deg/sqrt(h)."""
 
 
+class CharacterizationLimits(StrictModel):
+    """`northbench characterize`'s limits on the noise read off the Allan deviation (each
+    optional: a missing one is a skipped check). docs/characterization.md derives them."""
+
+    arw_dpsh: Positive | None = None
+    """Angle random walk of each gyro, deg/sqrt(h)."""
+    bias_instability_dph: Positive | None = None
+    """Bias instability of each gyro, deg/h."""
+    accel_white_noise_g: Positive | None = None
+    """White noise of each accelerometer per 1 Hz sample, g."""
+    accel_bias_instability_g: Positive | None = None
+    """Bias instability of each accelerometer, g."""
+
+
+class Characterization(StrictModel):
+    """The `[characterization]` section: the limits, and the sample time per position of the
+    acceptance plan whose azimuth noise floor the measured noise predicts."""
+
+    limits: CharacterizationLimits = CharacterizationLimits()
+    acceptance_sample_s: SampleSeconds = UNIT_DEFAULT_SAMPLE_S
+
+
 # Steps that read a section of their own name.
 _STEPS_WITH_SECTION = ("motion", "tilt_alarm", "latitude_range")
 
@@ -175,6 +197,7 @@ class Plan(StrictModel):
     latitude_range: LatitudeRangeStep | None = None
     limits: Limits = Limits()
     unit_spec: UnitSpec = UnitSpec()
+    characterization: Characterization | None = None
     # Last, so that its validator sees every section it depends on.
     steps: list[StepName] = Field(min_length=1)
 

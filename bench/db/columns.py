@@ -125,6 +125,18 @@ CALIBRATION_FIELDS: tuple[Field, ...] = (
     ("created", ("created",), utc_timestamp),
 )
 
+CHARACTERIZATION_FIELDS: tuple[Field, ...] = (
+    ("arw_dpsh", ("arw_dpsh",), number),
+    ("arw_ci_low_dpsh", ("arw_ci_low_dpsh",), number),
+    ("arw_ci_high_dpsh", ("arw_ci_high_dpsh",), number),
+    ("rrw_dphph", ("rrw_dphph",), number),
+    ("white_noise_g", ("white_noise_g",), number),
+    ("bias_instability", ("bias_instability",), number),
+    ("records", ("records",), integer),
+    ("temperature_c", ("temperature_c",), number),
+    ("created", ("created",), utc_timestamp),
+)
+
 CHECK_FIELDS: tuple[Field, ...] = (
     ("name", ("name",), text),
     ("value", ("value",), number),

@@ -135,6 +135,31 @@ MIGRATIONS: tuple[Migration, ...] = (
         # Check records carry `unit` (deg, s, ...); without it a value in SQL is ambiguous.
         ("ALTER TABLE checks ADD COLUMN unit TEXT",),
     ),
+    Migration(
+        4,
+        "characterizations: each sensor channel's noise from its Allan deviation",
+        (
+            # One row per channel (gyro_x, gyro_y, accel_x, accel_y); `bias_instability` is
+            # in the channel's unit (deg/h for a gyro, g for an accelerometer).
+            """CREATE TABLE characterizations (
+                run_id TEXT NOT NULL REFERENCES runs (run_id),
+                serial TEXT NOT NULL REFERENCES units (serial),
+                channel TEXT NOT NULL,
+                arw_dpsh DOUBLE PRECISION,
+                arw_ci_low_dpsh DOUBLE PRECISION,
+                arw_ci_high_dpsh DOUBLE PRECISION,
+                rrw_dphph DOUBLE PRECISION,
+                white_noise_g DOUBLE PRECISION,
+                bias_instability DOUBLE PRECISION,
+                records INTEGER,
+                temperature_c DOUBLE PRECISION,
+                created TEXT NOT NULL,
+                record_json TEXT NOT NULL,
+                PRIMARY KEY (run_id, serial, channel)
+            )""",
+            "CREATE INDEX characterizations_by_serial ON characterizations (serial)",
+        ),
+    ),
 )
 
 LATEST_VERSION = MIGRATIONS[-1].version

@@ -17,6 +17,7 @@ from typing import Any, TextIO
 from bench.db.backend import Backend, ResultsDBError, connect_backend, describe_target
 from bench.db.columns import (
     CALIBRATION_FIELDS,
+    CHARACTERIZATION_FIELDS,
     CHECK_FIELDS,
     MEASUREMENT_FIELDS,
     flatten,
@@ -226,6 +227,37 @@ class ResultsDB(Closing):
         row["created"] = row["created"] or now_utc()
         sql = upsert_sql("calibrations", tuple(row), ("run_id", "serial"))
         self._backend.execute(sql, tuple(row.values()))
+
+    def record_characterization(
+        self, run_id: str, serial: str, channel: str, record: Mapping[str, Any]
+    ) -> None:
+        """One channel's noise (a channel object of characterization.json, with `records`,
+        `temperature_c` and `created`); one row per unit, run and channel."""
+        ci = record.get("arw_ci_dpsh") or (None, None)
+        bias = record.get("bias_instability_dph", record.get("bias_instability_g"))
+        columns = {**record, "arw_ci_low_dpsh": ci[0], "arw_ci_high_dpsh": ci[1]}
+        row = {"run_id": run_id, "serial": serial, "channel": channel}
+        row |= flatten({**columns, "bias_instability": bias}, CHARACTERIZATION_FIELDS)
+        row["record_json"] = to_json(dict(record))
+        row["created"] = row["created"] or now_utc()
+        sql = upsert_sql("characterizations", tuple(row), ("run_id", "serial", "channel"))
+        self._backend.execute(sql, tuple(row.values()))
+
+    def latest_azimuth_errors(self, serial: str, plan: str) -> tuple[str, list[float]] | None:
+        """The azimuth errors of the unit's latest run of the named plan that has any: its
+        run id and the errors of its orientation measurements; None if it never ran it."""
+        rows = self._backend.query(
+            """SELECT m.run_id, m.error_azimuth_deg FROM measurements m
+            JOIN runs r ON r.run_id = m.run_id
+            WHERE m.serial = ? AND r.plan = ? AND m.step = 'orientation'
+                AND m.error_azimuth_deg IS NOT NULL
+            ORDER BY r.started DESC, m.run_id, m.record_index""",
+            (serial, plan),
+        )
+        if not rows:
+            return None
+        latest = rows[0]["run_id"]
+        return latest, [row["error_azimuth_deg"] for row in rows if row["run_id"] == latest]
 
     def history(self, serial: str | None = None, since: date | None = None) -> list[dict[str, Any]]:
         """One dict per (run, unit), oldest first, with its `checks` (records) and the number

@@ -1,8 +1,10 @@
 """What an emulated unit's sensors produce and what its DSP computes from them.
 
 Sensors: each 1 Hz sample is the reference model's noise-free reading (`bench.model`) at the
-case attitude of that sample's instant, plus white noise; a table that moves during a window
-therefore shows in the samples as it would on a real cluster. The gyro sees the earth rate at
+case attitude of that sample's instant, plus white noise, plus the profile's slow noise (bias
+instability and rate random walk, `bench.sensor_noise`: one process through both windows of
+a measurement, in the sensor frame like the drift it perturbs); a table that moves during a
+window therefore shows in the samples as it would on a real cluster. The gyro sees the earth rate at
 each instant's attitude; the table's own turning rate is not added, because the result of a
 window with motion is flagged MOTION and carries no azimuth anyway.
 
@@ -19,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bench import model
+from bench import model, sensor_noise
 from bench.emulator.profile import UnitProfile
 from protocol.messages import ResultFlags
 
@@ -43,6 +45,17 @@ def draw_drift_change(profile: UnitProfile, rng: np.random.Generator) -> tuple[f
     """The random part of the drift change between the positions for one measurement."""
     x, y = rng.standard_normal(2) * profile.sensor.drift_change_sigma_dph
     return float(x), float(y)
+
+
+def slow_noise(profile: UnitProfile, rng: np.random.Generator) -> sensor_noise.SlowNoise:
+    """One measurement's slow noise of the four channels (gx, gy, ax, ay), from its own rng."""
+    s = profile.sensor
+    gyro_walk = sensor_noise.rrw_per_sqrt_s(s.rrw_dphph)
+    return sensor_noise.SlowNoise(
+        (s.bias_instability_dph, s.bias_instability_dph, *(2 * (s.accel_bias_instability_g,))),
+        (gyro_walk, gyro_walk, 0.0, 0.0),
+        rng,
+    )
 
 
 @dataclass(frozen=True)
@@ -69,14 +82,18 @@ def simulate_position(
     params: model.UnitParams,
     temperature_c: float,
     rng: np.random.Generator,
+    slow: NDArray[np.float64] | None = None,
 ) -> PositionData:
-    """The samples of index `position` (0 or 1), one per case attitude given."""
+    """The samples of index `position` (0 or 1), one per case attitude given; `slow` is the
+    slow noise at their instants (n x 4, `SlowNoise.at`), if any."""
     azimuth, pitch, roll = case_euler
     raw = model.sensor_means(azimuth, pitch, roll, latitude_deg, params)
     clean = np.stack(raw.positions()[position], axis=-1).reshape(-1, 4)
     gyro = float(model.gyro_sample_sigma_dph(params))
     accel = float(model.accel_sample_sigma_g(params))
     noise = rng.standard_normal(clean.shape) * np.array([gyro, gyro, accel, accel])
+    if slow is not None:
+        noise += slow
     return PositionData(clean + noise, temperature_c)
 
 

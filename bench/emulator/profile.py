@@ -58,7 +58,10 @@ class SensorSection(StrictModel):
 
     The drift change is what the gyro's drift does between the two positions: a constant part
     and a random part drawn for each measurement (1-sigma per axis). Accelerometer noise is the
-    1-sigma of one 1 Hz sample; ARW is the gyro's angle random walk.
+    1-sigma of one 1 Hz sample; ARW is the gyro's angle random walk. The slow noise is
+    optional (none when absent): bias instability (flicker, the Allan deviation's floor divided
+    by 0.664) of the gyros and the accelerometers, and the gyros' rate random walk
+    (`bench.sensor_noise`).
     """
 
     eta_deg: float = 0.0
@@ -72,6 +75,9 @@ class SensorSection(StrictModel):
     accel_bias_y_g: float = 0.0
     accel_noise_g: NonNegative = 0.0
     arw_dpsh: NonNegative = 0.0
+    bias_instability_dph: NonNegative = 0.0
+    rrw_dphph: NonNegative = 0.0
+    accel_bias_instability_g: NonNegative = 0.0
     temperature_c: float = 25.0
 
 

@@ -41,6 +41,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from bench import sensor_noise
 from bench.attitude import case_attitude
 from bench.emulator import line_faults, physics
 from bench.emulator.clock import InstrumentClock
@@ -124,6 +125,7 @@ class _Measurement:
     started: float  # instrument time SAMPLING_A began
     params: UnitParams
     rng: np.random.Generator
+    slow: sensor_noise.SlowNoise
     positions: list[physics.PositionData] = field(default_factory=list)
     window_b_start: float = math.nan
 
@@ -640,7 +642,8 @@ class EmulatedUnit:
         drift_change = physics.draw_drift_change(self.profile, rng)
         count = physics.samples_per_position(sample_ms)
         params = self.profile.unit_params(float(count), drift_change)
-        self._measurement = _Measurement(result_id, ref, auto, sample_ms, t, params, rng)
+        slow = physics.slow_noise(self.profile, rng)
+        self._measurement = _Measurement(result_id, ref, auto, sample_ms, t, params, rng, slow)
         self._begin(_Operation.MEASUREMENT, ref, t, self._measurement_length_s(sample_ms))
         self._set_state(State.SAMPLING_A, t)
         self._at(t + sample_ms / 1000.0, self._end_window_a)
@@ -660,6 +663,7 @@ class EmulatedUnit:
             m.params,
             self.profile.sensor.temperature_c,
             m.rng,
+            m.slow.at(instants) if m.slow.active else None,
         )
 
     def _end_window_a(self, t: float) -> None:

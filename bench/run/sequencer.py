@@ -30,7 +30,7 @@ from bench.drivers.northfinder import (
 from bench.drivers.ratetable import RateTable, TableError
 from bench.errors import RunAborted
 from bench.run import evaluate
-from bench.run.checks import verdict
+from bench.run.checks import Check, verdict
 from bench.run.journal import JournaledState
 from bench.run.observer import RunObserver
 from bench.run.orientation_order import travel_order
@@ -108,6 +108,9 @@ class Sequencer:
         # The run's start (time.monotonic()): every time the run reports counts from it.
         self._t0 = started
         self._pool = ThreadPoolExecutor(max_workers=max(1, len(self.sessions)))
+        # Checks a command judges beside the plan's own, per slot (characterize's noise
+        # limits): they count in the unit's verdict like any other.
+        self.added_checks: dict[int, list[Check]] = {}
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -520,6 +523,7 @@ class Sequencer:
             unit = self.unit(session.slot)
             statistics = unit_statistics(unit, limits.rms_confidence)
             checks = unit_checks(unit, statistics, limits, self.plan.steps, skipped, ended_early)
+            checks += self.added_checks.get(session.slot, [])
             fields = {
                 "checks": [check.as_dict() for check in checks],
                 "statistics": statistics,

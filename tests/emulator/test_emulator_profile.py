@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import model
+from bench import model, sensor_noise
 from bench.emulator.profile import UnitProfile, load_profile
 from bench.errors import BadInput
 from protocol.messages import SelfTestFaults
@@ -35,12 +35,25 @@ def test_defaults_are_the_icd_timings() -> None:
 
 def _azimuth_sigma(profile: UnitProfile) -> float:
     """Level-case azimuth 1-sigma from the reference model's error terms: the ARW noise
-    floor and the random drift change (eps = -d/2 on each axis)."""
-    sensor, sample_s = profile.sensor, profile.timing.sample_ms / 1000
+    floor, the random drift change (eps = -d/2 on each axis) and the change of the bias
+    instability's flicker between the two windows (half of it in each half-difference)."""
+    sensor, timing = profile.sensor, profile.timing
+    sample_s = timing.sample_ms / 1000
     noise = model.noise_floor_deg(LATITUDE, sensor.arw_dpsh, 2 * sample_s)
     per_rate = np.degrees(1.0) / (model.EARTH_RATE_DPH * np.cos(np.radians(LATITUDE)))
     drift = sensor.drift_change_sigma_dph / 2 * per_rate
-    return float(np.hypot(noise, drift))
+    flicker_dph = (
+        np.sqrt(
+            sensor_noise.window_difference_variance(
+                sample_s,
+                sample_s + timing.indexing_s,
+                sensor.bias_instability_dph,
+                sensor_noise.rrw_per_sqrt_s(sensor.rrw_dphph),
+            )
+        )
+        / 2
+    )
+    return float(np.sqrt(noise**2 + drift**2 + (flicker_dph * per_rate) ** 2))
 
 
 def test_good_passes_and_drifty_fails_the_rms_limit() -> None:
