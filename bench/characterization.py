@@ -25,8 +25,8 @@ joined end to end; the step at a join would be read as a huge low-frequency nois
   is the flat floor of the fitted curve at its minimum, divided by 0.664
   (`sensor_noise.BIAS_INSTABILITY_FACTOR`), with its interval likewise; the measured
   curve's lowest point is reported beside it (and marked on the plot), but read alone it
-  scatters three times as much (a Monte Carlo over seeds: 13 % against 4.5 % with 16 records
-  of 600 s, benchmarks/characterization_perf.py). The rate random walk is reported when the
+  scatters about three times as much over seeds and sits high where the ARW has not died
+  out (docs/characterization.md). The rate random walk is reported when the
   +1/2 line rises above the flicker floor within the record, else null.
 """
 

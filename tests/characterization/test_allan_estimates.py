@@ -3,8 +3,7 @@
 The records are the emulator's physics for the good profile (bench.emulator.physics, as the
 emulated unit makes its samples) in the shipped characterisation plan's layout: 8
 measurements of 600 s per position. Seeds are fixed; the scatter over seeds is measured by
-the Monte Carlo of benchmarks/characterization_perf.py (ARW about 0.7 %, bias instability
-4.5 %, accelerometer white noise 1.3 %, 1-sigma).
+the Monte Carlo of benchmarks/characterization_perf.py (reports/perf/characterization.json).
 """
 
 from __future__ import annotations
