@@ -27,7 +27,8 @@ joined end to end; the step at a join would be read as a huge low-frequency nois
   curve's lowest point is reported beside it (and marked on the plot), but read alone it
   scatters about three times as much over seeds and sits high where the ARW has not died
   out (docs/characterization.md). The rate random walk is reported when the
-  +1/2 line rises above the flicker floor within the record, else null.
+  +1/2 line rises above the flicker floor within the record and the fitted term exceeds
+  three times its standard error, else null.
 """
 
 from __future__ import annotations
@@ -224,7 +225,11 @@ def channel_allan(records: Sequence[FloatArray]) -> ChannelAllan:
     at = int(np.argmin(pooled.adev))
     factor = BIAS_INSTABILITY_FACTOR
     longest = float(pooled.taus_s[-1])
-    reached = fit.walk > 0 and fit.walk * longest >= fit.flicker
+    # Reached: the +1/2 line rises above the floor within the record, and the fitted walk
+    # is more than three times its own standard error (not the fit leaning on the last,
+    # least certain point).
+    walk_sigma = math.sqrt(max(float(fit.covariance[2, 2]), 0.0))
+    reached = fit.walk * longest >= fit.flicker and fit.walk > 3.0 * walk_sigma > 0
     return ChannelAllan(
         pooled=pooled,
         fit=fit,

@@ -32,9 +32,9 @@ def short_plan(tmp_path: Path) -> Path:
 
 def twice_the_arw(tmp_path: Path) -> Path:
     text = (UNITS / "good.toml").read_text()
-    assert "arw_dpsh = 0.001\n" in text
+    assert "arw_dpsh = 0.0007\n" in text
     path = tmp_path / "noisy.toml"
-    path.write_text(text.replace("arw_dpsh = 0.001\n", "arw_dpsh = 0.002\n"))
+    path.write_text(text.replace("arw_dpsh = 0.0007\n", "arw_dpsh = 0.0014\n"))
     return path
 
 
@@ -104,7 +104,7 @@ def test_twice_the_arw_fails_the_arw_check(bench_run, tmp_path):
     assert code == 1 and report["verdict"] == "fail"
     for gyro in ("gyro_x", "gyro_y"):
         arw = check(report, 0, f"{gyro}_arw_dpsh")
-        assert arw["outcome"] == "fail" and arw["value"] == pytest.approx(0.002, rel=0.05)
+        assert arw["outcome"] == "fail" and arw["value"] == pytest.approx(0.0014, rel=0.05)
 
 
 def test_a_plan_without_the_section_is_bad_input(tmp_path, capsys):
