@@ -1,7 +1,8 @@
 """`northbench characterize` end to end: the emulated unit's noise parameters are the truth.
 
-A short plan (2 measurements of 600 s per position: 4 records) keeps the suite fast; the
-accuracy of the read-offs on the shipped plan's 16 records is tests/characterization's.
+A short plan (2 measurements of 600 s per position: 4 records) at twice the e2e time scale
+keeps the suite fast (nothing in it moves, so no table timing is at stake); the accuracy of
+the read-offs on the shipped plan's 16 records is tests/characterization's.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from bench.emulator.profile import load_profile
 from tests.report.test_recording import read_rrd
 
 pytestmark = pytest.mark.e2e
+FAST = ("--time-scale", "600")
 
 GOOD = load_profile(UNITS / "good.toml")
 
@@ -42,6 +44,7 @@ def test_good_unit_is_characterized_and_passes(bench_run, tmp_path):
     # An acceptance run (the quick plan stands in for it) first: its scatter is compared.
     bench_run("--profile", str(UNITS / "good.toml"), "--rerun", "off", plan="quick.toml")
     code, report, run_dir = bench_run(
+        *FAST,
         "--profile",
         str(UNITS / "good.toml"),
         "--acceptance-plan",
@@ -94,6 +97,7 @@ def test_good_unit_is_characterized_and_passes(bench_run, tmp_path):
 
 def test_twice_the_arw_fails_the_arw_check(bench_run, tmp_path):
     code, report, _ = bench_run(
+        *FAST,
         "--profile",
         str(twice_the_arw(tmp_path)),
         "--rerun",
