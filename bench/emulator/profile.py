@@ -16,7 +16,7 @@ from pydantic import Field, field_validator, model_validator
 
 from bench.config.loader import StrictModel, load_toml
 from bench.model import UnitParams
-from protocol.messages import Capabilities, SelfTestFaults
+from protocol.messages import COMMANDS, Capabilities, MsgId, SelfTestFaults
 
 NonNegative = Annotated[float, Field(ge=0.0)]
 Probability = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -107,6 +107,43 @@ class TimingSection(StrictModel):
         return self
 
 
+# Command names a reboot may follow (ICD A.3): RESET and POWER_OFF end the boot themselves.
+REBOOT_AFTER_COMMANDS = tuple(
+    msg_id.name for msg_id in COMMANDS if msg_id not in (MsgId.RESET, MsgId.POWER_OFF)
+)
+
+
+class RebootFault(StrictModel):
+    """One spontaneous reboot (a brown-out) at a chosen point of one boot.
+
+    `boot` counts the unit's boots since the emulator started: 1 is the first power-up, and
+    every RESET, power cycle and reboot starts the next. The reboot comes at the instrument
+    uptime `at_uptime_s` of that boot (0.1: before its HELLO, 30: in SPIN_UP, 100: during
+    the automatic measurement), or right after the unit answered the `nth` command named
+    `after_command` (an ICD A.3 name such as GET_RAW) in that boot.
+    """
+
+    boot: int = Field(ge=1)
+    at_uptime_s: NonNegative | None = None
+    after_command: str | None = None
+    nth: int = Field(default=1, ge=1)
+
+    @field_validator("after_command")
+    @classmethod
+    def _known_command(cls, name: str | None) -> str | None:
+        if name is not None and name not in REBOOT_AFTER_COMMANDS:
+            raise ValueError(
+                f"unknown command {name!r} (known: {', '.join(REBOOT_AFTER_COMMANDS)})"
+            )
+        return name
+
+    @model_validator(mode="after")
+    def _one_point(self) -> RebootFault:
+        if (self.at_uptime_s is None) == (self.after_command is None):
+            raise ValueError("give exactly one of at_uptime_s and after_command")
+        return self
+
+
 class FaultsSection(StrictModel):
     """Faults to inject.
 
@@ -114,12 +151,15 @@ class FaultsSection(StrictModel):
     INDEXER, TEMPERATURE, MEMORY); any of them fails the self-test, MEMORY also fails every
     SET_CAL (A.6). cal_write_fails: the non-volatile write fails although the self-test does
     not see it. reboot_after_commands: the unit reboots by itself after answering that many
-    commands since its boot. Line faults: each bit the unit sends is flipped with
+    commands since its boot, in every boot. reboots: reboots at chosen points of chosen
+    boots (`RebootFault`), e.g. `reboots = [{boot = 2, after_command = "MEASURE", nth = 2},
+    {boot = 3, at_uptime_s = 100}]`. Line faults: each bit the unit sends is flipped with
     tx_bit_error_rate, each byte it receives is lost with rx_drop_rate.
     """
 
     self_test_faults: list[str] = Field(default_factory=list)
     reboot_after_commands: Annotated[int, Field(ge=1)] | None = None
+    reboots: list[RebootFault] = Field(default_factory=list)
     cal_write_fails: bool = False
     tx_bit_error_rate: Probability = 0.0
     rx_drop_rate: Probability = 0.0
@@ -141,6 +181,10 @@ class FaultsSection(StrictModel):
 
     def cal_write_refused(self) -> bool:
         return self.cal_write_fails or "MEMORY" in self.self_test_faults
+
+    def reboots_in(self, boot: int) -> list[RebootFault]:
+        """The chosen reboots of boot number `boot` (1: the first power-up)."""
+        return [reboot for reboot in self.reboots if reboot.boot == boot]
 
 
 class UnitProfile(StrictModel):

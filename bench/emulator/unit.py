@@ -33,7 +33,7 @@ import dataclasses
 import math
 import os
 import tty
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -75,6 +75,7 @@ from protocol.messages import (
     LatitudeInfo,
     LatitudeSource,
     Measure,
+    MsgId,
     NakCode,
     Packed,
     PowerOff,
@@ -216,6 +217,7 @@ class EmulatedUnit:
         self._self_test_faults = profile.faults.fault_bits()
         self._results: OrderedDict[int, _StoredResult] = OrderedDict()
         self._commands_since_boot = 0
+        self._answered: Counter[str] = Counter()  # commands answered in this boot, by name
         self._last_error = 0
         self._idle_since = 0.0
         self._operation: _Operation | None = None
@@ -225,6 +227,7 @@ class EmulatedUnit:
         self._measurement: _Measurement | None = None
         self._step: asyncio.TimerHandle | None = None
         self._idle_timer: asyncio.TimerHandle | None = None
+        self._reboot_timers: list[asyncio.TimerHandle] = []  # the profile's reboots by uptime
 
     def _child_seed(self, *key: int) -> np.random.SeedSequence:
         return np.random.SeedSequence(self._seed.entropy, spawn_key=(*self._seed.spawn_key, *key))
@@ -263,10 +266,11 @@ class EmulatedUnit:
 
     def _halt(self) -> None:
         """Firmware stops: no more timers, events or answers until the next boot."""
-        for timer in (self._step, self._idle_timer):
+        for timer in (self._step, self._idle_timer, *self._reboot_timers):
             if timer is not None:
                 timer.cancel()
         self._step = self._idle_timer = None
+        self._reboot_timers = []
         self._alive = self._listening = False
         self._operation = self._measurement = None
 
@@ -283,9 +287,15 @@ class EmulatedUnit:
         self._self_test_done = False
         self._results.clear()
         self._commands_since_boot = 0
+        self._answered.clear()
         self._last_error = 0
         self._begin(_Operation.POWER_ON, 0, t, self.profile.timing.ready_s)
         self._at(t + self.profile.timing.hello_s, self._hello)
+        for reboot in self.profile.faults.reboots_in(self.boots):
+            if reboot.at_uptime_s is not None:
+                at = t + reboot.at_uptime_s
+                timer = self._loop.call_at(self._clock.wall_at(at), self._power_on, at)
+                self._reboot_timers.append(timer)
 
     def _hello(self, t: float) -> None:
         self._listening = True
@@ -466,8 +476,14 @@ class EmulatedUnit:
         if self.boots != boots or not self._alive:
             return  # RESET or POWER_OFF: the count belongs to the boot that has ended
         self._commands_since_boot += 1
+        name = MsgId(command.frame.msg_id).name
+        self._answered[name] += 1
         limit = self.profile.faults.reboot_after_commands
-        if limit is not None and self._commands_since_boot >= limit:
+        chosen = any(
+            reboot.after_command == name and reboot.nth == self._answered[name]
+            for reboot in self.profile.faults.reboots_in(self.boots)
+        )
+        if chosen or (limit is not None and self._commands_since_boot >= limit):
             self._reboot()
 
     def _require_ready(self) -> None:

@@ -18,6 +18,7 @@ from emulator_helpers import (
     ready_link,
     state_events,
     wait_event,
+    wait_ready,
     wait_result,
 )
 
@@ -291,3 +292,23 @@ def test_line_faults_corrupt_and_drop() -> None:
             assert decoder.header_crc_errors + decoder.payload_crc_errors + decoder.invalid_headers
         with Link(emu.unit_ports[1]) as link, pytest.raises(LinkTimeout):
             link.request(GetLatitude(), timeout_s=0.05, retries=1)
+
+
+def test_a_chosen_reboot_after_the_nth_command_of_a_boot() -> None:
+    # Boot 1 is the power-up, boot 2 the RESET below: its third GET_STATUS is its last.
+    profile = make_profile(
+        faults={"reboots": [{"boot": 2, "after_command": "GET_STATUS", "nth": 3}]}
+    )
+    with emulator(profile, time_scale=SCALE) as emu, ready_link(emu) as link:
+        for _ in range(5):
+            link.request(GetStatus())  # boot 1's own count is not boot 2's
+        cursor = link.event_cursor()
+        link.request(Reset())
+        hello = wait_event(link, is_a(Hello), cursor)
+        answered = [link.request(GetStatus()).boot_id for _ in range(3)]
+        assert answered == [hello.message.boot_id] * 3
+        again = wait_event(link, is_a(Hello), hello.index + 1)
+        assert again.message.boot_id != hello.message.boot_id
+        wait_ready(link)
+        assert {link.request(GetStatus()).boot_id for _ in range(4)} == {again.message.boot_id}
+        assert emu.units[0].boots == 3

@@ -125,6 +125,23 @@ def test_power_cycle_through_the_coil_reboots_the_unit() -> None:
         assert hello.message.boot_id not in (first, None)
 
 
+def test_a_chosen_reboot_at_an_uptime_of_one_boot() -> None:
+    # The power-up's boot reboots at 30 s, in SPIN_UP; the boot after it runs to READY.
+    scale = 100.0
+    profile = make_profile(faults={"reboots": [{"boot": 1, "at_uptime_s": 30.0}]})
+    with booted(profile, time_scale=scale) as run:
+        first = wait_event(run.link, is_a(Hello), 0)
+        second = wait_event(run.link, is_a(Hello), first.index + 1)
+        ready = wait_event(run.link, is_a(StateChange, state=State.READY), second.index)
+        earlier = run.link.events_since(0)[: second.index]
+        states = [r.message.state for r in earlier if isinstance(r.message, StateChange)]
+    assert second.message.boot_id != first.message.boot_id
+    assert states[-1] == State.SPIN_UP and State.READY not in states
+    # Both HELLOs come hello_s after their boot's start: 30 s apart.
+    assert _near((second.received_at - first.received_at) * scale, 30.0)
+    assert _near((ready.received_at - second.received_at) * scale, 60.0 - 0.2)
+
+
 def _refused(link: Link, command: object) -> NakCode:
     with pytest.raises(NakError) as refusal:
         link.request(command)

@@ -78,6 +78,17 @@ def test_memory_fault_refuses_calibration_writes() -> None:
         ('serial = "NF-0001-SERIAL-TOO-LONG"\n', "serial", "NF-0001-SERIAL-TOO-LONG"),
         ("[calibration]\neta_deg = 2.0\n", "calibration.eta_deg", "2.0"),
         ("[timing]\nspin_up_s = 70.0\n", "timing", "70.0"),
+        ("[faults]\nreboots = [{ boot = 0, at_uptime_s = 5 }]\n", "faults.reboots.0.boot", "0"),
+        (
+            '[faults]\nreboots = [{ boot = 2, after_command = "MAKE_TEA" }]\n',
+            "faults.reboots.0.after_command",
+            "MAKE_TEA",
+        ),
+        (
+            "[faults]\nreboots = [{ boot = 2, at_uptime_s = 5, nth = 2 }, { boot = 3 }]\n",
+            "faults.reboots.1",
+            "boot",
+        ),
     ],
 )
 def test_bad_profile_names_file_key_and_value(
