@@ -6,6 +6,7 @@
     sample_s = 20                  # per position, instrument seconds (the unit's default: 50)
     repeats = 1
     settle_s = 1                   # wait after IN_POSITION before MEASURE
+    after_reboot = "wait"          # or "abort": the automatic measurement after a reboot
     steps = ["power_on", "self_test", "orientations"]
     orientations = [{azimuth_deg = 0}, {azimuth_deg = 45, pitch_deg = 5, roll_deg = -5}]
     [grid]                         # headings times tilts, appended after `orientations`
@@ -168,6 +169,10 @@ class Plan(StrictModel):
     sample_s: SampleSeconds = UNIT_DEFAULT_SAMPLE_S
     repeats: int = Field(default=1, ge=1, le=1000)
     settle_s: float = Field(default=1.0, ge=0, le=600)
+    # A unit that rebooted during a run measures by itself once READY (ICD A.5, capability
+    # b0): "wait" for that result (kept as the interrupted measurement when the table stood
+    # still at its orientation all through it), or "abort" it and measure again at once.
+    after_reboot: Literal["wait", "abort"] = "wait"
     orientations: list[Orientation] = Field(default_factory=list)
     grid: Grid | None = None
     motion: MotionStep | None = None

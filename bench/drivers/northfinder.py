@@ -7,6 +7,15 @@ that went away and came back as `PortReopened` (both `OperationLost`: the caller
 re-establish the unit and repeat what was lost), a silent or vanished unit as `UnitLost` and
 a refusal nobody expected as `UnitRefused` (the run cannot go on: exit 3).
 
+The driver sends a command only in a state the ICD allows it in (A.3, A.6): SET_LATITUDE in
+BOOT, SPIN_UP or READY, never during a measurement or self-test; MEASURE and SELF_TEST in
+READY only. What it knows of the state is a STATUS old by a round trip, so a unit may still
+answer BUSY (it began its automatic measurement just then) or NOT_READY: the driver then
+waits for READY and sends the command again, or, when the unit booted meanwhile, raises
+`UnitRebooted`. After a boot it re-establishes the unit as at power-on (A.5): the latitude
+while the unit boots or spins up, then its automatic measurement (capability b0) waited for
+or aborted, whichever the run asks.
+
 Commands are retransmitted by the link, events are not (A.2): an event the line corrupted is
 gone. Every wait for an event therefore has a fallback that asks the unit instead (STATUS,
 GET_RESULT), so a noisy line costs time, never the run.
@@ -18,7 +27,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, Literal, NoReturn
 
 from bench.drivers.port import PortOpener, fresh_capture_path
 from bench.errors import RunAborted
@@ -47,6 +56,16 @@ _REOPEN_POLL_S = 0.05
 NOT_REPEATABLE = frozenset({m.Measure, m.SelfTest, m.Reset, m.PowerOff})
 REPEATABLE_SENDS = 3
 MEASURING = frozenset({m.State.SAMPLING_A, m.State.INDEXING, m.State.SAMPLING_B, m.State.COMPUTING})
+# ICD A.6: SET_LATITUDE is accepted while the unit boots and spins up, and in READY.
+LATITUDE_STATES = frozenset({m.State.BOOT, m.State.SPIN_UP, m.State.READY})
+# Refusals that mean "not now": a measurement or self-test runs, or the unit still boots.
+NOT_NOW = frozenset({m.NakCode.BUSY, m.NakCode.NOT_READY})
+# A command refused "not now" is sent again after READY, this many times in all.
+NOT_NOW_SENDS = 3
+
+AutomaticPolicy = Literal["wait", "abort"]
+"""What to do with the measurement a unit with capability b0 starts by itself after a boot:
+wait for its RESULT, or ABORT it."""
 
 Notify = Callable[[str, str], None]
 StateCallback = Callable[[str, int], None]
@@ -128,8 +147,15 @@ class NorthFinder:
         self.capabilities = m.Capabilities(0)
         self.notify: Notify = lambda level, text: None
         self.on_state: StateCallback = lambda state, progress: None
-        # The boot the bench's settings (latitude) were made in; another one means a reboot.
+        # The boot the driver deals with: the one the bench's settings (latitude) are made in,
+        # or are being made in by `recover`; another one means a reboot.
         self.boot_id: int | None = None
+        # The boots in which the latitude was set, the bench sent MEASURE, and the unit's
+        # automatic measurement was seen: a measurement running in a boot the bench did not
+        # measure in is the automatic one (A.5).
+        self._latitude_in: int | None = None
+        self._measured_in: int | None = None
+        self._automatic_seen_in: int | None = None
         self._opener = opener
         self._reconnect_s = reconnect_s
         self._last_result_id = 0
@@ -155,19 +181,30 @@ class NorthFinder:
         if old is not None:
             self.notify("warn", f"new BOOT_ID {new:#010x} (was {old:#010x})")
 
-    def _exchange(self, command: m.Packed, *, reply_optional: bool = False) -> Any:
+    def _exchange(
+        self, command: m.Packed, *, reply_optional: bool = False, wait_if_busy: bool = True
+    ) -> Any:
         """One command. A NAK is UnitRefused; a dead or silent link is re-established
         (PortReopened) or ends the run (UnitLost). `reply_optional`: a timeout returns None.
 
         A command that may be executed twice (a query, a setting) is sent again under a new
         SEQ when the link's retransmissions all failed: on a noisy line a long reply can be
-        hit every time, while the unit itself is fine.
+        hit every time, while the unit itself is fine. A command refused BUSY or NOT_READY
+        was not executed: with `wait_if_busy` it is sent again once the unit is READY, unless
+        the unit rebooted meanwhile (UnitRebooted).
         """
         sends = 1 if reply_optional or type(command) in NOT_REPEATABLE else REPEATABLE_SENDS
         send = 1
+        refusals = 0
         while True:
             try:
                 return self._exchange_once(command)
+            except UnitRefused as refusal:
+                refusals += 1
+                if not wait_if_busy or refusal.nak.code not in NOT_NOW or refusals == NOT_NOW_SENDS:
+                    raise
+                self._check_boot(ask=True)
+                self._wait_for_ready()
             except LinkTimeout as exc:
                 if reply_optional:
                     return None
@@ -265,6 +302,21 @@ class NorthFinder:
         except LinkError as exc:
             raise UnitLost(f"{self.link.url}: {exc}") from None
 
+    def _event_or_reboot(
+        self, predicate: Callable[[m.Packed, Any], bool], instrument_s: float, since: int
+    ) -> EventRecord | None:
+        """As `_event`, but a HELLO of another boot than the driver's is UnitRebooted."""
+
+        def wanted(event: m.Packed, frame: Any) -> bool:
+            return predicate(event, frame) or (
+                isinstance(event, m.Hello) and event.boot_id != self.boot_id
+            )
+
+        record = self._event(wanted, instrument_s, since)
+        if record is not None and not predicate(record.message, record.frame):
+            raise UnitRebooted(record.message.boot_id)
+        return record
+
     def _status(self) -> m.Status:
         return self._exchange(m.GetStatus()).reply
 
@@ -299,9 +351,9 @@ class NorthFinder:
             self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, booting_since)
         hello, hello_at, cursor = self._reset()
         self.boot_id = hello.boot_id
-        self.set_latitude(latitude_deg)
+        self.set_latitude(latitude_deg)  # in BOOT, which takes it (A.6)
         info = self.identify()
-        report = self._event(
+        report = self._event_or_reboot(
             lambda e, f: isinstance(e, m.SelfTestReport) and f.ref == 0, SELF_TEST_REPORT_S, cursor
         )
         self_test = self_test_dict(report.message) if report else self._self_test_from_status()
@@ -309,11 +361,13 @@ class NorthFinder:
         first_north = None
         if self_test["passed"] and m.Capabilities.AUTO_MEASURE in self.capabilities:
             auto_result, result_at = self._first_north(cursor)
+            self._automatic_seen_in = self.boot_id
             valid = auto_result is not None and "VALID" in auto_result["flags"]
             if result_at is not None and valid:  # a MOTION or TILT result found no north
                 first_north = round((result_at - hello_at) * self.time_scale, 3)
         else:
-            self._until_ready(None, abort=False)  # the report comes before READY (A.5)
+            self._wait_for_ready()  # the report comes before READY (A.5)
+        self._check_boot(ask=True)  # a reboot whose HELLO the line lost
         return PowerOnOutcome(hello, info, self_test, auto_result, first_north)
 
     def _reset(self) -> tuple[m.Hello, float, int]:
@@ -340,7 +394,7 @@ class NorthFinder:
     def _first_north(self, cursor: int) -> tuple[dict[str, Any] | None, float | None]:
         """The automatic RESULT and when it came; if the line lost it, GET_RESULT and the
         time of the READY state the unit sends just before it (None if that went too)."""
-        record = self._event(
+        record = self._event_or_reboot(
             lambda e, f: isinstance(e, m.ResultEvent) and m.ResultFlags.AUTO in e.flags,
             FIRST_NORTH_S,
             cursor,
@@ -363,6 +417,7 @@ class NorthFinder:
     def _self_test_from_status(self) -> dict[str, Any]:
         """A SELF_TEST_REPORT lost on the line: STATUS still says passed or not, not which."""
         status = self._status()
+        self._check_boot()  # a unit booting again has no outcome yet
         # After READY the flags hold the outcome, also once the automatic measurement began.
         if status.state not in (m.State.READY, *MEASURING):
             raise UnitLost(
@@ -372,8 +427,11 @@ class NorthFinder:
         passed = m.StatusFlags.SELF_TEST_PASSED in status.flags
         return {"passed": passed, "faults": [], "from_status": True}
 
-    def set_latitude(self, latitude_deg: float) -> float:
-        return self._exchange(m.SetLatitude(latitude_deg)).reply.latitude_deg
+    def set_latitude(self, latitude_deg: float, *, wait_if_busy: bool = True) -> float:
+        """SET_LATITUDE (not during a measurement or self-test: see `_exchange`)."""
+        taken = self._exchange(m.SetLatitude(latitude_deg), wait_if_busy=wait_if_busy).reply
+        self._latitude_in = self.link.boot_id
+        return taken.latitude_deg
 
     def probe_latitude(self, latitude_deg: float) -> str:
         """Send an out-of-range latitude; the name of the NAK code, or ACCEPTED if taken."""
@@ -387,7 +445,7 @@ class NorthFinder:
         cursor = self.link.event_cursor()
         exchange = self._exchange(m.SelfTest())
         expected_s = exchange.reply.expected_ms / 1000
-        report = self._event(
+        report = self._event_or_reboot(
             lambda e, f: isinstance(e, m.SelfTestReport) and f.ref == exchange.seq,
             max(expected_s * 1.5, SELF_TEST_COMMANDED_S),
             cursor,
@@ -402,22 +460,24 @@ class NorthFinder:
         """
         self._check_boot()
         cursor = self.link.event_cursor()
+        self._measured_in = self.boot_id
         try:
             exchange = self._exchange(m.Measure(sample_ms))
         except UnitRefused:
-            self._check_boot(ask=True)  # NOT_READY or BUSY from a unit that rebooted since
+            self._check_boot(ask=True)  # SELF_TEST_FAILED from a unit that rebooted since
             raise
         expected_s = exchange.reply.expected_ms / 1000
-        record = self._event(
-            lambda e, f: (
-                (isinstance(e, m.ResultEvent) and f.ref == exchange.seq) or isinstance(e, m.Hello)
-            ),
+        record = self._event_or_reboot(
+            lambda e, f: isinstance(e, m.ResultEvent) and f.ref == exchange.seq,
             expected_s * 1.2 + RESULT_MARGIN_S,
             cursor,
         )
-        if record is not None and isinstance(record.message, m.Hello):
-            raise UnitRebooted(record.message.boot_id)
         result = m.message_fields(record.message) if record else self._lost_result(auto=False)
+        return self._outcome(result)
+
+    def _outcome(self, result: dict[str, Any]) -> MeasurementOutcome:
+        """`result` with its RAW, samples and the calibration, all read in the boot that made
+        it: UnitRebooted if the unit rebooted before they were read."""
         self._last_result_id = max(self._last_result_id, result["result_id"])
         try:
             raw = self.raw(result["result_id"])
@@ -489,42 +549,142 @@ class NorthFinder:
                 )
         return {**m.message_fields(read_back), "verified": True}
 
-    def reestablish(self, latitude_deg: float, serial: str) -> int:
+    def reestablish(
+        self,
+        latitude_deg: float,
+        serial: str,
+        *,
+        automatic: AutomaticPolicy = "abort",
+        still_since: float | None = None,
+    ) -> MeasurementOutcome | None:
         """After a reboot, a reopened port or at a resumed run: the same unit (by serial, when
-        one is known), its latitude again, READY. Returns the BOOT_ID it now runs."""
+        one is known), then `recover`; `boot_id` is then the BOOT_ID it runs."""
         info = self.identify()
         if serial and info.serial != serial:
             raise UnitLost(
                 f"{self.link.url}: another unit answers (serial {info.serial!r}, "
                 f"expected {serial!r})"
             )
-        return self.recover(latitude_deg)
+        return self.recover(latitude_deg, automatic=automatic, still_since=still_since)
 
-    def recover(self, latitude_deg: float) -> int:
-        """Wait for READY (a reboot's power-on sequence), aborting a measurement the unit runs
-        on its own or that a lost link left running; the latitude again for every new boot.
-        Returns the BOOT_ID."""
-        return self._until_ready(latitude_deg, abort=True)
+    def recover(
+        self,
+        latitude_deg: float,
+        *,
+        automatic: AutomaticPolicy = "abort",
+        still_since: float | None = None,
+    ) -> MeasurementOutcome | None:
+        """The unit READY in the boot it runs now, its latitude set, as at power-on (A.5).
 
-    def _until_ready(self, latitude_deg: float | None, *, abort: bool) -> int:
-        """STATUS at every event (the unit sends one at each change of state) and at least
-        every STATUS_POLL_S, until READY. `abort`: end a measurement found running;
-        `latitude_deg`: sent once in each boot."""
-        latitude_sent_in: int | None = None
+        STATUS at every event and at least every STATUS_POLL_S, and in each state only what
+        the ICD allows there: in BOOT, SPIN_UP or READY the latitude, once in the boot; during
+        the unit's automatic measurement (capability b0: a measurement in a boot the bench
+        has not measured in) its RESULT is waited for (`automatic` "wait") or it is aborted
+        ("abort"); a measurement the bench started itself (before a link loss) is aborted;
+        a self-test ends by itself. READY counts once the boot has nothing of its own to
+        come: a unit with b0 whose self-test passed measures first.
+
+        Returns the automatic measurement, with its RAW, samples and calibration, when it can
+        stand for the measurement the loss interrupted: waited for, made with `latitude_deg`,
+        not aborted, and begun after `still_since` (host monotonic seconds since which the
+        table stands still at a known orientation; None: it does not). Else None. Another
+        boot on the way is UnitRebooted: the caller records it and calls again.
+        """
+        deadline = time.monotonic() + 2 * FIRST_NORTH_S / self.time_scale + WALL_MARGIN_S
+        boot = None
+        waited = False
+        kept = None
+        while time.monotonic() < deadline:
+            cursor = self.link.event_cursor()
+            status = self._status()
+            if boot is None:
+                boot = self.boot_id = status.boot_id
+            elif status.boot_id != boot:
+                raise UnitRebooted(status.boot_id)
+            if status.state in MEASURING:
+                if boot == self._measured_in or automatic == "abort":
+                    self._exchange(m.Abort())  # its ABORTED RESULT may be lost: STATUS tells
+                elif not waited:
+                    waited = True
+                    kept = self._automatic_measurement(cursor, latitude_deg, still_since)
+                    continue
+                if boot != self._measured_in:
+                    self._automatic_seen_in = boot
+            elif status.state in LATITUDE_STATES:
+                if self._latitude_in != boot and not self._latitude_taken(latitude_deg):
+                    continue  # BUSY after all: the automatic measurement began just now
+                if status.state == m.State.READY and not self._automatic_to_come(status):
+                    return kept
+            self._wait_quietly(cursor, STATUS_POLL_S)
+        raise UnitLost(f"{self.link.url}: unit did not become READY")
+
+    def _latitude_taken(self, latitude_deg: float) -> bool:
+        """SET_LATITUDE in a state that takes it; False if the unit refused it "not now"."""
+        try:
+            self.set_latitude(latitude_deg, wait_if_busy=False)
+        except UnitRefused as refusal:
+            if refusal.nak.code not in NOT_NOW:
+                raise
+            return False
+        return True
+
+    def _automatic_to_come(self, status: m.Status) -> bool:
+        """READY, but the unit is about to begin its automatic measurement (A.5): it has b0,
+        its self-test passed, and neither the bench measured in this boot nor has its
+        automatic measurement been seen (by the driver, or as the unit's latest result)."""
+        if (
+            m.Capabilities.AUTO_MEASURE not in self.capabilities
+            or m.StatusFlags.SELF_TEST_PASSED not in status.flags
+            or status.boot_id in (self._measured_in, self._automatic_seen_in)
+            or status.uptime_ms > FIRST_NORTH_S * 1000  # it would have come by now
+        ):
+            return False
+        if m.StatusFlags.RESULT_AVAILABLE in status.flags:
+            latest = self._exchange(m.GetResult()).reply
+            if m.ResultFlags.AUTO in latest.flags and latest.result_id > self._last_result_id:
+                self._automatic_seen_in = status.boot_id  # it ended before the bench came
+                self._last_result_id = latest.result_id
+                return False
+        return True
+
+    def _automatic_measurement(
+        self, cursor: int, latitude_deg: float, still_since: float | None
+    ) -> MeasurementOutcome | None:
+        """The automatic RESULT of this boot, awaited; with its RAW, samples and calibration
+        when it can stand for an interrupted measurement (see `recover`), else None."""
+        self._automatic_seen_in = self.boot_id
+        record = self._event_or_reboot(
+            lambda e, f: isinstance(e, m.ResultEvent) and m.ResultFlags.AUTO in e.flags,
+            FIRST_NORTH_S,
+            cursor,
+        )
+        if record is None:
+            return None  # lost on the line: when it began is not known, so it is not kept
+        result = m.message_fields(record.message)
+        self._last_result_id = max(self._last_result_id, result["result_id"])
+        began = record.received_at - result["duration_ms"] / 1000 / self.time_scale
+        if "ABORTED" in result["flags"]:
+            why = "aborted"
+        elif result["latitude_deg"] != latitude_deg:
+            why = f"made with latitude {result['latitude_deg']} (it began before it was set)"
+        elif still_since is None or began < still_since:
+            why = "the table was not still at a known orientation all through it"
+        else:
+            return self._outcome(result)
+        self.notify("info", f"automatic RESULT {result['result_id']} not kept: {why}")
+        return None
+
+    def _wait_for_ready(self) -> None:
+        """STATUS at every event and at least every STATUS_POLL_S until READY, sending
+        nothing else: the boot, or an operation under way, ends by itself. Another boot than
+        the driver's is UnitRebooted."""
         deadline = time.monotonic() + FIRST_NORTH_S / self.time_scale + WALL_MARGIN_S
         while time.monotonic() < deadline:
             cursor = self.link.event_cursor()
             status = self._status()
-            if status.state in MEASURING:
-                if abort:
-                    self._exchange(m.Abort())  # its ABORTED RESULT may be lost: STATUS tells
-            else:
-                if latitude_deg is not None and latitude_sent_in != status.boot_id:
-                    self.set_latitude(latitude_deg)
-                    latitude_sent_in = status.boot_id
-                if status.state == m.State.READY:
-                    self.boot_id = status.boot_id
-                    return status.boot_id
+            self._check_boot()
+            if status.state == m.State.READY:
+                return
             self._wait_quietly(cursor, STATUS_POLL_S)
         raise UnitLost(f"{self.link.url}: unit did not become READY")
 

@@ -200,11 +200,12 @@ class Sequencer:
     def _power_on_unit(self, session: UnitSession, booting: Mapping[int, int]) -> None:
         slot = session.slot
         since = booting.get(slot)
+        # A reboot during the power-on needs no re-establishing: the power-on RESETs again.
         outcome, _ = self.through_lost_operations(
             session,
             "power-on",
             lambda: session.driver.power_on(self.latitude_deg, booting_since=since),
-            recover=False,
+            recover=None,
         )
         self.note_boot(slot, outcome.hello.boot_id)
         self.record(
@@ -229,7 +230,12 @@ class Sequencer:
         pending = [s for s in self.sessions if "commanded" not in self.unit(s.slot).self_test]
 
         def commanded(session: UnitSession) -> None:
-            report = session.driver.self_test()
+            report, _ = self.through_lost_operations(
+                session,
+                "self-test",
+                session.driver.self_test,
+                recover=lambda: self.reestablish(session),
+            )
             unit = self.unit(session.slot)
             self.record(
                 "unit",
@@ -251,9 +257,15 @@ class Sequencer:
         latitude = self.plan.latitude_range.latitude_deg
 
         def probe(session: UnitSession) -> None:
-            answer = session.driver.probe_latitude(latitude)
+            def probed() -> str:
+                answer = session.driver.probe_latitude(latitude)
+                session.driver.set_latitude(self.latitude_deg)
+                return answer
+
+            answer, _ = self.through_lost_operations(
+                session, "latitude range", probed, recover=lambda: self.reestablish(session)
+            )
             self.record("unit", slot=session.slot, fields={"latitude_range": answer})
-            session.driver.set_latitude(self.latitude_deg)
 
         pending = [s for s in self.sessions if self.unit(s.slot).latitude_range is None]
         if pending:  # a resumed run keeps the answer it had
@@ -286,7 +298,8 @@ class Sequencer:
         self.table.start_rate(motion.rate_dps)
         try:
             self.each_unit(
-                lambda s: self.measure(s, "motion", orientation, 0, motion.sample_s, here), pending
+                lambda s: self.measure(s, "motion", orientation, 0, motion.sample_s, here, None),
+                pending,
             )
         finally:
             if not self.table.stop():
@@ -358,8 +371,10 @@ class Sequencer:
         """Move, settle, and measure with every unit at once; all are stored before returning."""
         table = self.move(orientation)
         self.settle()
+        still_since = time.monotonic()  # the table stands here until every unit has measured
         self.each_unit(
-            lambda s: self.measure(s, step, orientation, repeat, sample_s, table), sessions
+            lambda s: self.measure(s, step, orientation, repeat, sample_s, table, still_since),
+            sessions,
         )
 
     def measure(
@@ -370,12 +385,19 @@ class Sequencer:
         repeat: int,
         sample_s: float,
         table: dict[str, float],
+        still_since: float | None,
     ) -> None:
-        """One measurement of one unit, repeated after a reboot, stored before returning."""
+        """One measurement of one unit, stored before returning. After a reboot it is
+        repeated, or the unit's automatic measurement stands for it (see `reestablish`);
+        `still_since`: host monotonic time since which the table stands still at `table`,
+        None while it moves."""
         slot = session.slot
         started = utc_now()
         outcome, attempts = self.through_lost_operations(
-            session, step, lambda: session.driver.measure(round(sample_s * 1000))
+            session,
+            step,
+            lambda: session.driver.measure(round(sample_s * 1000)),
+            recover=lambda: self.reestablish(session, still_since),
         )
         record = self.evaluate(
             session, step, orientation, repeat, started, table, outcome, attempts
@@ -394,38 +416,45 @@ class Sequencer:
         what: str,
         operation: Callable[[], T],
         *,
-        recover: bool = True,
+        recover: Callable[[], T | None] | None,
     ) -> tuple[T, int]:
         """`operation` until it completes without the unit rebooting or its port going away
-        in between; each loss and each recovery is an event. With `recover` the unit is
-        re-established first (same serial, latitude, READY); power-on needs none, it RESETs."""
+        in between; each loss and each recovery is an event. After a loss `recover`
+        re-establishes the unit (same serial, latitude, READY) and may return what stands
+        for the operation (the unit's automatic measurement), which then is not repeated;
+        power-on needs none (None), it RESETs."""
         attempt, lost_at, downtime_s = 1, 0.0, 0.0
         while True:
             try:
                 if attempt > 1:
-                    if recover:
-                        self.reestablish(session)
+                    stand_in = recover() if recover is not None else None
                     recovery_s = downtime_s + time.monotonic() - lost_at
+                    done = "repeated" if stand_in is None else "taken from the automatic result"
                     self.unit_event(
                         session.slot,
                         "recovered",
-                        f"unit back {recovery_s:.2f} s after the loss; {what} repeated",
+                        f"unit back {recovery_s:.2f} s after the loss; {what} {done}",
                         "warn",
                         recovery_wall_s=round(recovery_s, 3),
                     )
+                    if stand_in is not None:
+                        return stand_in, attempt
                 return operation(), attempt
             except OperationLost as lost:
                 lost_at = time.monotonic()
                 downtime_s = lost.downtime_s if isinstance(lost, PortReopened) else 0.0
-                self._record_loss(session.slot, what, lost)
+                self._record_loss(session, what, lost)
                 if attempt == MEASUREMENT_ATTEMPTS:
                     raise RunAborted(
                         f"slot {session.slot}: {what} lost {attempt} times in a row: {lost}"
                     ) from None
                 attempt += 1
 
-    def _record_loss(self, slot: int, what: str, lost: OperationLost) -> None:
+    def _record_loss(self, session: UnitSession, what: str, lost: OperationLost) -> None:
+        slot = session.slot
         if isinstance(lost, UnitRebooted):
+            if session.driver.boot_id is not None:  # the boot that ended (a power-on's, too)
+                self.note_boot(slot, session.driver.boot_id)
             self.note_boot(slot, lost.boot_id)
             detail = f"new BOOT_ID {lost.boot_id:#010x} during {what}"
             self.unit_event(slot, "reboot", detail, "warn")
@@ -435,12 +464,27 @@ class Sequencer:
         else:
             self.unit_event(slot, "lost", f"{lost} during {what}", "warn")
 
-    def reestablish(self, session: UnitSession) -> None:
-        """The unit back to where the run left it: same serial, latitude, READY, boot noted."""
+    def reestablish(
+        self, session: UnitSession, still_since: float | None = None
+    ) -> MeasurementOutcome | None:
+        """The unit back to where the run left it: same serial, latitude, READY, boot noted.
+        Its automatic measurement after a reboot is waited for or aborted as the plan says
+        (`after_reboot`); returned when it can stand for the interrupted measurement (the
+        table still since `still_since` all through it), else None."""
         unit = self.unit(session.slot)
-        boot_id = session.driver.reestablish(self.latitude_deg, unit.serial)
-        self.note_boot(session.slot, boot_id)
-        self.timeline(f"unit re-established, BOOT_ID {boot_id:#010x}, latitude sent", session.slot)
+        driver = session.driver
+        kept = driver.reestablish(
+            self.latitude_deg,
+            unit.serial,
+            automatic=self.plan.after_reboot,
+            still_since=still_since,
+        )
+        assert driver.boot_id is not None  # recover() returns in a boot it has seen
+        self.note_boot(session.slot, driver.boot_id)
+        self.timeline(
+            f"unit re-established, BOOT_ID {driver.boot_id:#010x}, latitude sent", session.slot
+        )
+        return kept
 
     def reestablish_all(self) -> None:
         """A resumed run meets its units again, except those whose power-on is still to come."""

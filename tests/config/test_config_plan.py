@@ -165,6 +165,12 @@ def test_default_sample_time_is_the_units_default(tmp_path: Path) -> None:
     assert plan.sample_s == 50  # ICD A.5: default sample time 50 s
     assert plan.sample_ms == 50_000
     assert plan.repeats == 1
+    assert plan.after_reboot == "wait"  # a plan written before the key keeps working
+
+
+def test_after_reboot_may_abort_the_automatic_measurement(tmp_path: Path) -> None:
+    data = {**fixture_data("quick.toml"), "after_reboot": "abort"}
+    assert load_plan(write_plan(tmp_path, data)).after_reboot == "abort"
 
 
 # --- bad plan files --------------------------------------------------------------------------
@@ -199,6 +205,7 @@ def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
         ("repeats", 0),
         ("repeats", 1.5),
         ("settle_s", -1),
+        ("after_reboot", "ignore"),
         ("steps.2", "warm_up"),
         ("steps", []),
         ("steps", "power_on"),
