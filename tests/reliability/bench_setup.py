@@ -76,7 +76,9 @@ def write_plan(
     sample_s: float = 20,
     steps: Sequence[str] = ("power_on", "orientations"),
     limits: Mapping[str, float] = LIMITS,
+    **keys: Any,
 ) -> Path:
+    """A plan of these orientations; `keys` are further top-level keys (after_reboot)."""
     return write_toml(
         path,
         {
@@ -88,6 +90,7 @@ def write_plan(
             "settle_s": 1,
             "steps": list(steps),
             "orientations": list(orientations),
+            **keys,
             "limits": dict(limits),
         },
     )
