@@ -611,9 +611,11 @@ class NorthFinder:
                 if boot != self._measured_in:
                     self._automatic_seen_in = boot
             elif status.state in LATITUDE_STATES:
-                if self._latitude_in != boot and not self._latitude_taken(latitude_deg):
-                    continue  # BUSY after all: the automatic measurement began just now
-                if status.state == m.State.READY and not self._automatic_to_come(status):
+                # Refused "not now": the automatic measurement began just then; its STATE
+                # event ends the wait below at once.
+                latitude_set = self._latitude_in == boot or self._latitude_taken(latitude_deg)
+                ready = status.state == m.State.READY
+                if latitude_set and ready and not self._automatic_to_come(status):
                     return kept
             self._wait_quietly(cursor, STATUS_POLL_S)
         raise UnitLost(f"{self.link.url}: unit did not become READY")

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
@@ -200,12 +200,11 @@ class Sequencer:
     def _power_on_unit(self, session: UnitSession, booting: Mapping[int, int]) -> None:
         slot = session.slot
         since = booting.get(slot)
-        # A reboot during the power-on needs no re-establishing: the power-on RESETs again.
         outcome, _ = self.through_lost_operations(
             session,
             "power-on",
             lambda: session.driver.power_on(self.latitude_deg, booting_since=since),
-            recover=None,
+            recover=False,
         )
         self.note_boot(slot, outcome.hello.boot_id)
         self.record(
@@ -230,12 +229,7 @@ class Sequencer:
         pending = [s for s in self.sessions if "commanded" not in self.unit(s.slot).self_test]
 
         def commanded(session: UnitSession) -> None:
-            report, _ = self.through_lost_operations(
-                session,
-                "self-test",
-                session.driver.self_test,
-                recover=lambda: self.reestablish(session),
-            )
+            report, _ = self.through_lost_operations(session, "self-test", session.driver.self_test)
             unit = self.unit(session.slot)
             self.record(
                 "unit",
@@ -262,9 +256,7 @@ class Sequencer:
                 session.driver.set_latitude(self.latitude_deg)
                 return answer
 
-            answer, _ = self.through_lost_operations(
-                session, "latitude range", probed, recover=lambda: self.reestablish(session)
-            )
+            answer, _ = self.through_lost_operations(session, "latitude range", probed)
             self.record("unit", slot=session.slot, fields={"latitude_range": answer})
 
         pending = [s for s in self.sessions if self.unit(s.slot).latitude_range is None]
@@ -298,8 +290,7 @@ class Sequencer:
         self.table.start_rate(motion.rate_dps)
         try:
             self.each_unit(
-                lambda s: self.measure(s, "motion", orientation, 0, motion.sample_s, here, None),
-                pending,
+                lambda s: self.measure(s, "motion", orientation, 0, motion.sample_s, here), pending
             )
         finally:
             if not self.table.stop():
@@ -373,7 +364,9 @@ class Sequencer:
         self.settle()
         still_since = time.monotonic()  # the table stands here until every unit has measured
         self.each_unit(
-            lambda s: self.measure(s, step, orientation, repeat, sample_s, table, still_since),
+            lambda s: self.measure(
+                s, step, orientation, repeat, sample_s, table, still_since=still_since
+            ),
             sessions,
         )
 
@@ -385,7 +378,8 @@ class Sequencer:
         repeat: int,
         sample_s: float,
         table: dict[str, float],
-        still_since: float | None,
+        *,
+        still_since: float | None = None,
     ) -> None:
         """One measurement of one unit, stored before returning. After a reboot it is
         repeated, or the unit's automatic measurement stands for it (see `reestablish`);
@@ -397,7 +391,7 @@ class Sequencer:
             session,
             step,
             lambda: session.driver.measure(round(sample_s * 1000)),
-            recover=lambda: self.reestablish(session, still_since),
+            still_since=still_since,
         )
         record = self.evaluate(
             session, step, orientation, repeat, started, table, outcome, attempts
@@ -416,18 +410,21 @@ class Sequencer:
         what: str,
         operation: Callable[[], T],
         *,
-        recover: Callable[[], T | None] | None,
+        recover: bool = True,
+        still_since: float | None = None,
     ) -> tuple[T, int]:
         """`operation` until it completes without the unit rebooting or its port going away
-        in between; each loss and each recovery is an event. After a loss `recover`
-        re-establishes the unit (same serial, latitude, READY) and may return what stands
-        for the operation (the unit's automatic measurement), which then is not repeated;
-        power-on needs none (None), it RESETs."""
+        in between; each loss and each recovery is an event. With `recover` the unit is
+        re-established first (same serial, latitude, READY); power-on needs none, it RESETs.
+        For a measurement (`still_since` given, see `reestablish`) the unit's automatic
+        measurement after a reboot may stand for it: it is then not repeated."""
         attempt, lost_at, downtime_s = 1, 0.0, 0.0
         while True:
             try:
                 if attempt > 1:
-                    stand_in = recover() if recover is not None else None
+                    kept = self.reestablish(session, still_since) if recover else None
+                    # Only a measurement's re-establishment keeps one (T is then its outcome).
+                    stand_in = cast(T | None, kept)
                     recovery_s = downtime_s + time.monotonic() - lost_at
                     done = "repeated" if stand_in is None else "taken from the automatic result"
                     self.unit_event(
