@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numpy as np
 
@@ -232,7 +232,7 @@ class Sequencer:
         pending = [s for s in self.sessions if "commanded" not in self.unit(s.slot).self_test]
 
         def commanded(session: UnitSession) -> None:
-            report = session.driver.self_test()
+            report, _ = self.through_lost_operations(session, "self-test", session.driver.self_test)
             unit = self.unit(session.slot)
             self.record(
                 "unit",
@@ -254,9 +254,13 @@ class Sequencer:
         latitude = self.plan.latitude_range.latitude_deg
 
         def probe(session: UnitSession) -> None:
-            answer = session.driver.probe_latitude(latitude)
+            def probed() -> str:
+                answer = session.driver.probe_latitude(latitude)
+                session.driver.set_latitude(self.latitude_deg)
+                return answer
+
+            answer, _ = self.through_lost_operations(session, "latitude range", probed)
             self.record("unit", slot=session.slot, fields={"latitude_range": answer})
-            session.driver.set_latitude(self.latitude_deg)
 
         pending = [s for s in self.sessions if self.unit(s.slot).latitude_range is None]
         if pending:  # a resumed run keeps the answer it had
@@ -361,8 +365,12 @@ class Sequencer:
         """Move, settle, and measure with every unit at once; all are stored before returning."""
         table = self.move(orientation)
         self.settle()
+        still_since = time.monotonic()  # the table stands here until every unit has measured
         self.each_unit(
-            lambda s: self.measure(s, step, orientation, repeat, sample_s, table), sessions
+            lambda s: self.measure(
+                s, step, orientation, repeat, sample_s, table, still_since=still_since
+            ),
+            sessions,
         )
 
     def measure(
@@ -373,12 +381,20 @@ class Sequencer:
         repeat: int,
         sample_s: float,
         table: dict[str, float],
+        *,
+        still_since: float | None = None,
     ) -> None:
-        """One measurement of one unit, repeated after a reboot, stored before returning."""
+        """One measurement of one unit, stored before returning. After a reboot it is
+        repeated, or the unit's automatic measurement stands for it (see `reestablish`);
+        `still_since`: host monotonic time since which the table stands still at `table`,
+        None while it moves."""
         slot = session.slot
         started = utc_now()
         outcome, attempts = self.through_lost_operations(
-            session, step, lambda: session.driver.measure(round(sample_s * 1000))
+            session,
+            step,
+            lambda: session.driver.measure(round(sample_s * 1000)),
+            still_since=still_since,
         )
         record = self.evaluate(
             session, step, orientation, repeat, started, table, outcome, attempts
@@ -398,37 +414,47 @@ class Sequencer:
         operation: Callable[[], T],
         *,
         recover: bool = True,
+        still_since: float | None = None,
     ) -> tuple[T, int]:
         """`operation` until it completes without the unit rebooting or its port going away
         in between; each loss and each recovery is an event. With `recover` the unit is
-        re-established first (same serial, latitude, READY); power-on needs none, it RESETs."""
+        re-established first (same serial, latitude, READY); power-on needs none, it RESETs.
+        For a measurement (`still_since` given, see `reestablish`) the unit's automatic
+        measurement after a reboot may stand for it: it is then not repeated."""
         attempt, lost_at, downtime_s = 1, 0.0, 0.0
         while True:
             try:
                 if attempt > 1:
-                    if recover:
-                        self.reestablish(session)
+                    kept = self.reestablish(session, still_since) if recover else None
+                    # Only a measurement's re-establishment keeps one (T is then its outcome).
+                    stand_in = cast(T | None, kept)
                     recovery_s = downtime_s + time.monotonic() - lost_at
+                    done = "repeated" if stand_in is None else "taken from the automatic result"
                     self.unit_event(
                         session.slot,
                         "recovered",
-                        f"unit back {recovery_s:.2f} s after the loss; {what} repeated",
+                        f"unit back {recovery_s:.2f} s after the loss; {what} {done}",
                         "warn",
                         recovery_wall_s=round(recovery_s, 3),
                     )
+                    if stand_in is not None:
+                        return stand_in, attempt
                 return operation(), attempt
             except OperationLost as lost:
                 lost_at = time.monotonic()
                 downtime_s = lost.downtime_s if isinstance(lost, PortReopened) else 0.0
-                self._record_loss(session.slot, what, lost)
+                self._record_loss(session, what, lost)
                 if attempt == MEASUREMENT_ATTEMPTS:
                     raise RunAborted(
                         f"slot {session.slot}: {what} lost {attempt} times in a row: {lost}"
                     ) from None
                 attempt += 1
 
-    def _record_loss(self, slot: int, what: str, lost: OperationLost) -> None:
+    def _record_loss(self, session: UnitSession, what: str, lost: OperationLost) -> None:
+        slot = session.slot
         if isinstance(lost, UnitRebooted):
+            if session.driver.boot_id is not None:  # the boot that ended (a power-on's, too)
+                self.note_boot(slot, session.driver.boot_id)
             self.note_boot(slot, lost.boot_id)
             detail = f"new BOOT_ID {lost.boot_id:#010x} during {what}"
             self.unit_event(slot, "reboot", detail, "warn")
@@ -438,12 +464,27 @@ class Sequencer:
         else:
             self.unit_event(slot, "lost", f"{lost} during {what}", "warn")
 
-    def reestablish(self, session: UnitSession) -> None:
-        """The unit back to where the run left it: same serial, latitude, READY, boot noted."""
+    def reestablish(
+        self, session: UnitSession, still_since: float | None = None
+    ) -> MeasurementOutcome | None:
+        """The unit back to where the run left it: same serial, latitude, READY, boot noted.
+        Its automatic measurement after a reboot is waited for or aborted as the plan says
+        (`after_reboot`); returned when it can stand for the interrupted measurement (the
+        table still since `still_since` all through it), else None."""
         unit = self.unit(session.slot)
-        boot_id = session.driver.reestablish(self.latitude_deg, unit.serial)
-        self.note_boot(session.slot, boot_id)
-        self.timeline(f"unit re-established, BOOT_ID {boot_id:#010x}, latitude sent", session.slot)
+        driver = session.driver
+        kept = driver.reestablish(
+            self.latitude_deg,
+            unit.serial,
+            automatic=self.plan.after_reboot,
+            still_since=still_since,
+        )
+        assert driver.boot_id is not None  # recover() returns in a boot it has seen
+        self.note_boot(session.slot, driver.boot_id)
+        self.timeline(
+            f"unit re-established, BOOT_ID {driver.boot_id:#010x}, latitude sent", session.slot
+        )
+        return kept
 
     def reestablish_all(self) -> None:
         """A resumed run meets its units again, except those whose power-on is still to come."""
