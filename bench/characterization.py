@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from scipy.optimize import nnls
 
 from bench import model
-from bench.sensor_noise import BIAS_INSTABILITY_FACTOR, SECONDS_PER_HOUR, window_difference_variance
+from bench.sensor_noise import BIAS_INSTABILITY_FACTOR, SECONDS_PER_HOUR, drift_change_sigma_dph
 
 FloatArray = NDArray[np.float64]
 
@@ -301,11 +301,11 @@ def azimuth_floor(
     """The azimuth 1-sigma at level the gyros' measured noise predicts for a measurement of
     `sample_s` per position: the ARW term ARW / (We cos(lat) sqrt(2 sample_s)) of the model,
     and the bias instability's, from the change of the flicker between the two windows
-    (`sensor_noise.window_difference_variance`, half of it in each half-difference)."""
+    (`sensor_noise.drift_change_sigma_dph`, half of it in each half-difference)."""
     arw = math.sqrt(np.mean([channels[g]["arw_dpsh"] ** 2 for g in GYROS]))
     bias = math.sqrt(np.mean([channels[g]["bias_instability_dph"] ** 2 for g in GYROS]))
     arw_deg = float(model.noise_floor_deg(latitude_deg, arw, 2 * sample_s))
-    drift_dph = math.sqrt(window_difference_variance(sample_s, sample_s + INDEXING_S, bias)) / 2
+    drift_dph = drift_change_sigma_dph(sample_s, INDEXING_S, bias_instability=bias) / 2
     per_rate = math.degrees(1.0) / (model.EARTH_RATE_DPH * math.cos(math.radians(latitude_deg)))
     bias_deg = drift_dph * per_rate
     return {

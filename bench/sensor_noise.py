@@ -101,6 +101,22 @@ def window_difference_variance(
     return total
 
 
+def drift_change_sigma_dph(
+    sample_s: float,
+    indexing_s: float,
+    random_change_dph: float = 0.0,
+    bias_instability: float = 0.0,
+    rrw_per_sqrt_s: float = 0.0,
+) -> float:
+    """1-sigma of the change of a gyro's drift between a measurement's two index positions
+    (windows of `sample_s`, `indexing_s` apart): a profile's random drift change and what its
+    slow noise leaves between the windows, independent, so in quadrature."""
+    slow = window_difference_variance(
+        sample_s, sample_s + indexing_s, bias_instability, rrw_per_sqrt_s
+    )
+    return math.sqrt(random_change_dph**2 + slow)
+
+
 class SlowNoise:
     """The slow noise of a set of channels through one measurement, its state carried from
     one sample instant to the next (across the indexing gap too).

@@ -7,10 +7,10 @@ Two models:
 - `HeadingDependentModel`: the emulator's error model (`bench.model`'s sensitivities at each
   orientation): per unit, residual drifts, an index residual, a latitude error and
   accelerometer residuals are drawn once and give a systematic error that turns with heading
-  and tilt; every measurement adds white noise (the gyro's ARW and accelerometer noise over
-  both positions, and the random drift change between the positions). Each unit is then
-  scaled so that its expected mean square over the plan's orientations is the true RMS
-  squared: what the RMS check is meant to judge.
+  and tilt; every measurement adds noise (the gyro's ARW and accelerometer noise over both
+  positions, and the drift change between the positions: random, and the slow noise's).
+  Each unit is then scaled so that its expected mean square over the plan's orientations is
+  the true RMS squared: what the RMS check is meant to judge.
 """
 
 from __future__ import annotations
@@ -21,7 +21,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench import model
+from bench import model, sensor_noise
+
+# ICD A.5: the mechanism indexes for 6 s between the two sampling windows.
+INDEXING_S = 6.0
 
 FloatArray = NDArray[np.floating[Any]]
 
@@ -46,6 +49,8 @@ class UnitSpread:
     arw_dpsh: float
     accel_noise_g: float
     drift_change_dph: float
+    bias_instability_dph: float = 0.0
+    rrw_dphph: float = 0.0
 
     @classmethod
     def from_plan_and_profile(cls, unit_spec: Any, sensor: Any) -> UnitSpread:
@@ -59,6 +64,8 @@ class UnitSpread:
             arw_dpsh=sensor.arw_dpsh,
             accel_noise_g=sensor.accel_noise_g,
             drift_change_dph=sensor.drift_change_sigma_dph,
+            bias_instability_dph=sensor.bias_instability_dph,
+            rrw_dphph=sensor.rrw_dphph,
         )
 
 
@@ -100,8 +107,16 @@ class HeadingDependentModel:
                 total_sample_s=2.0 * sample_s,
             ),
         ).noise_sigma_deg
-        # The drift change d between the positions leaves -d/2 in each half-difference rate.
-        drift_change = spread.drift_change_dph / 2.0 * np.hypot(d_eps_x, d_eps_y)
+        # The drift change d between the positions (random, and the slow noise's change from
+        # one window to the other) leaves -d/2 in each half-difference rate.
+        change_dph = sensor_noise.drift_change_sigma_dph(
+            sample_s,
+            INDEXING_S,
+            spread.drift_change_dph,
+            spread.bias_instability_dph,
+            sensor_noise.rrw_per_sqrt_s(spread.rrw_dphph),
+        )
+        drift_change = change_dph / 2.0 * np.hypot(d_eps_x, d_eps_y)
         sigmas = np.array(
             [
                 spread.drift_x_dph,

@@ -28,10 +28,12 @@ def level_model(spread: UnitSpread) -> HeadingDependentModel:
 
 
 def test_noise_at_level_is_the_good_profiles_stated_sigma() -> None:
-    # good.toml: "azimuth 1-sigma about 0.035 deg at level: 0.027 from the gyro's angle
-    # random walk, 0.022 from the random drift change between positions".
+    # good.toml: "azimuth 1-sigma about 0.040 deg at level: 0.019 from the gyro's angle
+    # random walk, 0.035 from its bias instability (the flicker's change between the two
+    # positions)".
     sigma = level_model(SPREAD).noise_sigma_deg
-    assert np.allclose(sigma, 0.035, rtol=0.03)
+    assert np.allclose(sigma, 0.040, rtol=0.03)
+    assert np.allclose(sigma, math.hypot(0.019, 0.035), rtol=0.03)
 
 
 def test_a_drift_residual_gives_an_error_that_turns_with_heading() -> None:

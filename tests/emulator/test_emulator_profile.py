@@ -41,19 +41,14 @@ def _azimuth_sigma(profile: UnitProfile) -> float:
     sample_s = timing.sample_ms / 1000
     noise = model.noise_floor_deg(LATITUDE, sensor.arw_dpsh, 2 * sample_s)
     per_rate = np.degrees(1.0) / (model.EARTH_RATE_DPH * np.cos(np.radians(LATITUDE)))
-    drift = sensor.drift_change_sigma_dph / 2 * per_rate
-    flicker_dph = (
-        np.sqrt(
-            sensor_noise.window_difference_variance(
-                sample_s,
-                sample_s + timing.indexing_s,
-                sensor.bias_instability_dph,
-                sensor_noise.rrw_per_sqrt_s(sensor.rrw_dphph),
-            )
-        )
-        / 2
+    change_dph = sensor_noise.drift_change_sigma_dph(
+        sample_s,
+        timing.indexing_s,
+        sensor.drift_change_sigma_dph,
+        sensor.bias_instability_dph,
+        sensor_noise.rrw_per_sqrt_s(sensor.rrw_dphph),
     )
-    return float(np.sqrt(noise**2 + drift**2 + (flicker_dph * per_rate) ** 2))
+    return float(np.sqrt(noise**2 + (change_dph / 2 * per_rate) ** 2))
 
 
 def test_good_passes_and_drifty_fails_the_rms_limit() -> None:
