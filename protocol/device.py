@@ -42,8 +42,9 @@ class DeviceEndpoint:
     so the SEQ order on the wire is the numbering order even with events from other threads).
     """
 
-    def __init__(self, write: Callable[[bytes], None]):
+    def __init__(self, write: Callable[[bytes], None], baudrate: int = 115200):
         self._write = write
+        self.baudrate = baudrate  # the line's, for the receiver's stale-frame timeout (A.2)
         self._lock = threading.Lock()
         self.ignored_frames = 0  # RESP/EVENT frames and SEQ 0 commands (A.6)
         # Command frames taken (retransmissions and unknown ones too): the host spoke.
@@ -52,7 +53,7 @@ class DeviceEndpoint:
         self._boot()
 
     def _boot(self) -> None:
-        self.decoder = FrameDecoder()
+        self.decoder = FrameDecoder(self.baudrate)
         self._seq = 0
         # Replay memory (A.2, A.6): the last command taken for execution and its reply bytes,
         # plus the retransmissions that arrived before that reply existed.
@@ -67,8 +68,22 @@ class DeviceEndpoint:
 
     def feed(self, data: bytes, now: float | None = None) -> list[IncomingCommand]:
         """Bytes from the host; returns the commands the unit itself must execute, in order."""
+        return self._take_all(self.decoder.feed(data, now))
+
+    @property
+    def stale_at(self) -> float | None:
+        """When the partial frame held now goes stale (None: nothing held); call `poll()`
+        then, without waiting for the host's next bytes, as a unit's firmware would."""
+        return self.decoder.stale_at
+
+    def poll(self, now: float | None = None) -> list[IncomingCommand]:
+        """No bytes, only time: the commands that were held behind a partial frame that has
+        gone stale by `now` (A.2), in order, as `feed()` returns them."""
+        return self._take_all(self.decoder.poll(now))
+
+    def _take_all(self, frames: list[Frame]) -> list[IncomingCommand]:
         commands = []
-        for frame in self.decoder.feed(data, now):
+        for frame in frames:
             command = self._take(frame)
             if command is not None:
                 commands.append(command)

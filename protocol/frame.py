@@ -162,13 +162,29 @@ class FrameDecoder:
         """Bytes held back as the start of a frame that is not complete yet."""
         return len(self._buffer)
 
+    @property
+    def stale_at(self) -> float | None:
+        """The time after which the partial frame at the head of the buffer is stale (on the
+        clock `feed` is given), or None with nothing buffered. A receiver that must act on
+        the timeout without waiting for more bytes, as a unit's firmware does, calls `poll()`
+        then."""
+        if not self._buffer:
+            return None
+        return self._arrivals[0][1] + self._patience_s()
+
+    def poll(self, now: float | None = None) -> list[Frame]:
+        """No bytes, only time: drop the partial frames that went stale by `now` (A.2) and
+        return the complete frames that were held behind them, in order."""
+        frames: list[Frame] = []
+        self._expire(time.monotonic() if now is None else now, frames)
+        return frames
+
     def feed(self, data: BytesLike, now: float | None = None) -> list[Frame]:
         """Take the next chunk of the stream; return the frames it completed, in order."""
         if now is None:
             now = time.monotonic()
-        frames: list[Frame] = []
         # A partial frame that went stale before this chunk arrived must not be completed by it.
-        self._expire(now, frames)
+        frames = self.poll(now)
         if data:
             self._arrivals.append((self._base + len(self._buffer), now))
             self._buffer += data

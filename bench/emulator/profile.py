@@ -154,6 +154,10 @@ class UnitProfile(StrictModel):
     ) = None
     # How the unit sits on its table slot, turned about the platform's z axis.
     slot_offset_deg: float = 0.0
+    # The line's baud rate (ICD: 115200 by default; 38400 and 921600 too). A pty carries
+    # bytes at any speed, so it only sets the unit's stale-frame timeout (A.2); like the
+    # timings, a profile may leave the ICD's list on purpose (a slow 9600 line).
+    baudrate: Annotated[int, Field(gt=0)] = 115200
     capabilities: CapabilitiesSection = CapabilitiesSection()
     sensor: SensorSection = SensorSection()
     calibration: CalibrationSection = CalibrationSection()

@@ -9,7 +9,9 @@ each result's raw data from the rate table's actual attitude during the sampling
 Nothing sleeps: every step of an operation is a `loop.call_at` at the wall time the shared
 `InstrumentClock` maps its instrument time to, and each step works with the instrument time
 it was scheduled for, so reported durations are exact whatever the loop's latency. The line
-itself (the decoder's 50 ms stale-frame rule) lives in wall time, like the host's port.
+itself (the decoder's 50 ms stale-frame rule) lives in wall time, like the host's port: the
+unit runs it on a timer at the profile's baud rate, as a DSP's firmware does, so a command held
+behind a stale partial frame is answered without more bytes from the host.
 
 Choices where the ICD is silent (a careful vendor's, kept consistent):
 - State is checked before parameters: a busy unit answers BUSY even to an out-of-range value.
@@ -198,7 +200,7 @@ class EmulatedUnit:
         self._out = bytearray()
         self._writer_armed = False
         self._closed = False
-        self._endpoint = DeviceEndpoint(self._transmit)
+        self._endpoint = DeviceEndpoint(self._transmit, profile.baudrate)
 
         # Non-volatile memory: survives RESET and power cycles.
         self._cal = (profile.calibration.eta_deg, profile.calibration.mu_deg)
@@ -225,6 +227,7 @@ class EmulatedUnit:
         self._measurement: _Measurement | None = None
         self._step: asyncio.TimerHandle | None = None
         self._idle_timer: asyncio.TimerHandle | None = None
+        self._stale_timer: asyncio.TimerHandle | None = None
 
     def _child_seed(self, *key: int) -> np.random.SeedSequence:
         return np.random.SeedSequence(self._seed.entropy, spawn_key=(*self._seed.spawn_key, *key))
@@ -263,10 +266,10 @@ class EmulatedUnit:
 
     def _halt(self) -> None:
         """Firmware stops: no more timers, events or answers until the next boot."""
-        for timer in (self._step, self._idle_timer):
+        for timer in (self._step, self._idle_timer, self._stale_timer):
             if timer is not None:
                 timer.cancel()
-        self._step = self._idle_timer = None
+        self._step = self._idle_timer = self._stale_timer = None
         self._alive = self._listening = False
         self._operation = self._measurement = None
 
@@ -402,10 +405,21 @@ class EmulatedUnit:
         if not self._listening:
             return  # no firmware running: the bytes fall on the floor
         data = self._drop_received(data)
+        self._receive(lambda line_t: self._endpoint.feed(data, line_t))
+
+    def _on_stale(self) -> None:
+        """The held partial frame's timeout (A.2) has passed: drop it, take what was behind."""
+        self._stale_timer = None
+        if self._listening:
+            self._receive(self._endpoint.poll)
+
+    def _receive(self, take: Callable[[float], list[IncomingCommand]]) -> None:
+        """Execute the commands `take(line time)` completes, then wait for the partial frame
+        left behind, if any, to go stale. The line's time is the loop's wall clock."""
         now = self._clock.now()
         idle_before_s = self._idle_s(now)
         commands_before = self._endpoint.command_frames
-        commands = self._endpoint.feed(data, self._loop.time())
+        commands = take(self._loop.time())
         if self._endpoint.command_frames > commands_before and self._operation is None:
             self._touch_idle(now)  # a command arrived (retransmissions and unknown ones too)
         for command in commands:
@@ -413,6 +427,18 @@ class EmulatedUnit:
                 break  # an earlier command in this chunk rebooted or shut the unit down
             self._execute(command, now, idle_before_s)
             idle_before_s = self._idle_s(now)
+        self._arm_stale_timer()
+
+    def _arm_stale_timer(self) -> None:
+        stale_at = self._endpoint.stale_at if self._listening else None
+        timer = self._stale_timer
+        if timer is not None and (stale_at is None or timer.when() != stale_at):
+            timer.cancel()
+            timer = self._stale_timer = None
+        if timer is None and stale_at is not None:
+            # At stale_at itself the frame is not stale yet (the rule is "older than"): the
+            # timer then finds it held still and re-arms, and the loop's clock has moved on.
+            self._stale_timer = self._loop.call_at(stale_at, self._on_stale)
 
     def _drop_received(self, data: bytes) -> bytes:
         rate = self.profile.faults.rx_drop_rate

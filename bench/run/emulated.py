@@ -42,7 +42,13 @@ def pointed_at(station: Station, handle: EmulatorHandle) -> Station:
     data = station.model_dump(by_alias=True)
     template = data["units"][0]
     data["units"] = [
-        {**template, "slot": slot, "port": unit.port, "slot_offset_deg": unit.slot_offset_deg}
+        {
+            **template,
+            "slot": slot,
+            "port": unit.port,
+            "baudrate": unit.profile.baudrate,
+            "slot_offset_deg": unit.slot_offset_deg,
+        }
         for slot, unit in enumerate(handle.units)
     ]
     data["table"]["url"] = handle.table_url

@@ -78,6 +78,7 @@ def test_memory_fault_refuses_calibration_writes() -> None:
         ('serial = "NF-0001-SERIAL-TOO-LONG"\n', "serial", "NF-0001-SERIAL-TOO-LONG"),
         ("[calibration]\neta_deg = 2.0\n", "calibration.eta_deg", "2.0"),
         ("[timing]\nspin_up_s = 70.0\n", "timing", "70.0"),
+        ("baudrate = 0\n", "baudrate", "0"),
     ],
 )
 def test_bad_profile_names_file_key_and_value(

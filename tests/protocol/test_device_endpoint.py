@@ -149,3 +149,18 @@ def test_the_wrong_reply_type_or_a_non_event_is_refused():
         unit.reply(command, Latitude(1.0))
     with pytest.raises(TypeError):
         unit.event(GetStatus())
+
+
+def test_poll_answers_a_command_held_behind_a_stale_partial_frame():
+    """A.2 on the unit's timer: the command after a header claiming LEN 1000 is taken once
+    that header is 50 ms plus its transfer time old, at the endpoint's baud rate."""
+    written: list[bytes] = []
+    unit = DeviceEndpoint(written.append, baudrate=9600)
+    forged = icd_frame(0x00, 0x0001, 40, 0, bytes(1000))[:14]
+    assert unit.feed(forged + icd_frame(0x00, 0x0007, 41, 0, b""), now=0.0) == []
+    patience = 0.050 + (18 + 1000) * 10 / 9600
+    assert unit.stale_at == pytest.approx(patience, abs=1e-12)
+    assert unit.poll(patience - 0.001) == []
+    (command,) = unit.poll(patience + 0.001)
+    assert isinstance(command.message, GetStatus) and command.frame.seq == 41
+    assert unit.stale_at is None and unit.decoder.counters.timeouts == 1

@@ -122,6 +122,35 @@ def test_a_valid_header_with_a_huge_len_holds_the_frames_behind_only_until_it_is
     assert decoder.counters.discarded_bytes == 14
 
 
+@pytest.mark.parametrize("baudrate", [9600, 115200])
+def test_poll_on_a_timer_drops_the_stale_header_and_finds_the_frame_behind(baudrate):
+    """A unit's timer path: no bytes after the burst, only `poll(now)` at `stale_at`."""
+    forged = with_header(STATUS_REPLY, 10, struct.pack("<H", 1000), fix_hcrc=True)[:14]
+    decoder = FrameDecoder(baudrate=baudrate)
+    assert decoder.stale_at is None
+    assert decoder.feed(forged + GET_INFO, now=5.0) == []
+    stale_at = 5.0 + 0.050 + (18 + 1000) * 10 / baudrate  # A.2, whole frame's time at 8N1
+    assert decoder.stale_at == pytest.approx(stale_at, abs=1e-12)
+    assert decoder.poll(stale_at - 1e-6) == [] and decoder.poll(stale_at) == []
+    assert decoder.poll(stale_at + 1e-6) == [as_frame(GET_INFO)]
+    counters = decoder.counters
+    # One SYNC byte dropped, then the 13 header bytes before GET_INFO's SYNC.
+    assert (counters.timeouts, counters.discarded_bytes, decoder.buffered) == (1, 14, 0)
+    assert decoder.stale_at is None
+
+
+def test_stale_at_moves_to_the_partial_frame_behind_a_dropped_one():
+    forged = with_header(STATUS_REPLY, 10, struct.pack("<H", 1000), fix_hcrc=True)[:14]
+    decoder = FrameDecoder(baudrate=115200)
+    decoder.feed(forged, now=0.0)
+    decoder.feed(GET_INFO[:5], now=0.1)
+    first = decoder.stale_at
+    assert decoder.poll(first + 1e-6) == []
+    # GET_INFO's start is the head now; its header is not in, so the shortest frame's time.
+    assert decoder.stale_at == pytest.approx(0.1 + 0.050 + 18 * 10 / 115200, abs=1e-12)
+    assert decoder.feed(GET_INFO[5:], now=0.11) == [as_frame(GET_INFO)]
+
+
 def test_a_valid_header_with_a_huge_len_is_released_by_the_bytes_behind_it():
     forged = with_header(STATUS_REPLY, 10, struct.pack("<H", 200), fix_hcrc=True)[:14]
     decoder = FrameDecoder()
