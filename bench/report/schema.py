@@ -6,9 +6,10 @@ import json
 from collections.abc import Mapping
 from functools import cache
 from importlib.resources import files
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jsonschema
+if TYPE_CHECKING:
+    import jsonschema
 
 SCHEMA_ID = "northbench.report/1"
 
@@ -19,6 +20,10 @@ def report_schema() -> dict[str, Any]:
 
 
 def _validator() -> jsonschema.Draft202012Validator:
+    # Imported here: jsonschema takes a tenth of a second, which a run should not spend
+    # before its first command (the reports are checked at its end).
+    import jsonschema
+
     return jsonschema.Draft202012Validator(
         report_schema(), format_checker=jsonschema.Draft202012Validator.FORMAT_CHECKER
     )
@@ -31,7 +36,9 @@ def validate_report(report: Mapping[str, Any]) -> None:
 
 def schema_problem(report: Mapping[str, Any]) -> str | None:
     """Where the report first departs from its schema, in one line; None if it follows it."""
-    error = jsonschema.exceptions.best_match(_validator().iter_errors(report))
+    from jsonschema.exceptions import best_match
+
+    error = best_match(_validator().iter_errors(report))
     if error is None:
         return None
     where = "/".join(str(part) for part in error.absolute_path) or "(top level)"

@@ -15,7 +15,8 @@ from dataclasses import asdict, dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.stats import chi2
+
+from bench.chi_square import chi2_ppf
 
 Outcome = Literal["pass", "fail", "marginal", "skipped", "error"]
 
@@ -61,7 +62,7 @@ def rms_upper_bound(rms: float, n: int, confidence: float) -> float:
     """
     if n < 1:
         return math.nan
-    return math.sqrt(n * rms * rms / float(chi2.ppf(1.0 - confidence, n)))
+    return math.sqrt(n * rms * rms / chi2_ppf(1.0 - confidence, n))
 
 
 def error_statistics(errors: Sequence[float], confidence: float) -> ErrorStatistics:

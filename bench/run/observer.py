@@ -7,11 +7,13 @@ started (`bench_time`); angles in degrees; records are those of docs/ARCHITECTUR
 
 from __future__ import annotations
 
+import logging
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 Record = Mapping[str, Any]
+logger = logging.getLogger(__name__)
 
 
 class RunObserver:
@@ -68,3 +70,59 @@ class ObserverGroup(RunObserver):
                     getattr(observer, name)(*args, **kwargs)
 
         return fan_out
+
+
+class BackgroundObserver(RunObserver):
+    """An output that is slow to start (rerun-sdk takes a second to import), started on a
+    thread of its own so that the run's first command does not wait for it.
+
+    Hooks called before it exists are kept and replayed to it, in order, as soon as it does;
+    later ones go straight to it. `run_finished` waits for it, so its files are complete
+    when the run ends. An output that cannot start, or fails on the replay, costs a warning
+    and that output, never the run (as a Rerun viewer that cannot be reached does).
+    """
+
+    def __init__(self, make: Callable[[], RunObserver], name: str):
+        self._name = name
+        self._lock = threading.Lock()
+        self._observer: RunObserver | None = None
+        self._pending: list[tuple[str, tuple[Any, ...]]] | None = []
+        self._started = threading.Event()
+        threading.Thread(target=self._start, args=(make,), name=name, daemon=True).start()
+
+    def _start(self, make: Callable[[], RunObserver]) -> None:
+        try:
+            observer: RunObserver | None = make()
+        except Exception as exc:
+            logger.warning("%s did not start (%s); the run goes on without it", self._name, exc)
+            observer = None
+        with self._lock:
+            pending, self._pending = self._pending or [], None
+            try:
+                for hook, args in pending:
+                    if observer is not None:
+                        getattr(observer, hook)(*args)
+            except Exception as exc:
+                logger.warning("%s failed (%s); the run goes on without it", self._name, exc)
+                observer = None
+            self._observer = observer
+        self._started.set()
+
+    def __getattribute__(self, name: str) -> Any:
+        if name.startswith("_") or not hasattr(RunObserver, name):
+            return object.__getattribute__(self, name)
+        forward = object.__getattribute__(self, "_forward")
+
+        def hook(*args: Any) -> None:
+            forward(name, args)
+
+        return hook
+
+    def _forward(self, hook: str, args: tuple[Any, ...]) -> None:
+        if hook == "run_finished":
+            self._started.wait()
+        with self._lock:
+            if self._pending is not None:
+                self._pending.append((hook, args))
+            elif self._observer is not None:
+                getattr(self._observer, hook)(*args)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from bench.errors import RunAborted
 from bench.report.schema import schema_problem
-from bench.run.observer import Record, RunObserver
+from bench.run.observer import BackgroundObserver, Record, RunObserver
 
 if TYPE_CHECKING:
     from bench.run.session import RunOptions
@@ -97,17 +97,16 @@ def build_observers(
     database = DatabaseWriter(options.results_db)
     observers: list[RunObserver] = [database]
     if options.rerun != "off":
-        # rerun-sdk takes a second to import: only a run that records pays for it.
-        from bench.recording import RerunRecorder
+        # rerun-sdk takes a second to import: only a run that records pays for it, and on
+        # a thread of its own, while the bench already talks to the units.
+        def recorder() -> RunObserver:
+            from bench.recording import RerunRecorder
 
-        try:
-            recorder = RerunRecorder(
+            return RerunRecorder(
                 run_id, options.rerun, path=run_dir / "run.rrd", url=options.rerun_url
             )
-        except BaseException:
-            database.db.close()
-            raise
-        observers.append(recorder)
+
+        observers.append(BackgroundObserver(recorder, "the Rerun recording"))
     if options.progress:
         observers.append(ConsoleProgress(total))
     return observers
