@@ -7,10 +7,13 @@ progress bar) is pointed at a pty this benchmark owns, which relays every byte b
 between the bench and the emulated unit and timestamps the first byte from the bench. The
 run is interrupted after that byte; each repeat gets a fresh emulator, so every run meets a
 unit that has just powered on. `--help`, `decode FILE` (the capture of one of those runs)
-and `results` (their database) are timed from start to exit.
+and `results` (their database) are timed from start to exit. Last, the import time of the
+chi-square quantile's library in a fresh interpreter with numpy loaded: scipy.special (what
+the verdict uses) against scipy.stats (what it used).
 
 Writes reports/perf/startup.json: per command the median of the repeats (default 5) and
-each repeat, against the goals (first byte within 0.7 s, the others under 0.5 s).
+each repeat, against the goals (first byte within 0.7 s, the others under 0.5 s), and the
+machine's load average before and after (the machine is shared: a busy one is slower).
 
 Run: .venv/bin/python benchmarks/startup_perf.py [--repeats N]
 """
@@ -148,17 +151,26 @@ def wall_s(arguments: list[str], environment: dict[str, str]) -> float:
     return time.monotonic() - started
 
 
-def summary(runs: list[float], goal: float) -> dict:
+def import_s(module: str) -> float:
+    """Seconds `import module` takes in a fresh interpreter that has numpy loaded already."""
+    code = (
+        "import time, numpy\nstarted = time.perf_counter()\n"
+        f"import {module}\nprint(time.perf_counter() - started)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout)
+
+
+def summary(runs: list[float], goal: float | None = None) -> dict:
     median = statistics.median(runs)
-    return {
-        "median_s": round(median, 4),
-        "runs_s": [round(r, 4) for r in runs],
-        "goal_s": goal,
-        "met": median <= goal,
-    }
+    entry = {"median_s": round(median, 4), "runs_s": [round(r, 4) for r in runs]}
+    if goal is not None:
+        entry.update(goal_s=goal, met=median <= goal)
+    return entry
 
 
 def run(repeats: int) -> dict:
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as temporary:
         folder = Path(temporary)
         environment = {
@@ -179,15 +191,25 @@ def run(repeats: int) -> dict:
             for name, arguments in quick.items()
         }
         shutil.rmtree(folder / "reports", ignore_errors=True)
+    quantile_imports = {
+        module: summary([import_s(module) for _ in range(repeats)])
+        for module in ("scipy.special", "scipy.stats")
+    }
     return {
         "benchmark": "startup",
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "load_average_1min_before": round(load_before[0], 2),
+            "load_average_1min_after": round(os.getloadavg()[0], 2),
+        },
         "repeats": repeats,
         "run_first_byte": {
             "measured": "process start to the first byte the emulated unit receives",
             **summary(first_byte, FIRST_BYTE_GOAL_S),
         },
         **{f"{name}_wall": summary(runs, QUICK_GOAL_S) for name, runs in timed.items()},
+        "chi2_quantile_import_after_numpy": quantile_imports,
     }
 
 
@@ -201,6 +223,8 @@ def main_benchmark() -> None:
     for name, entry in result.items():
         if isinstance(entry, dict) and "median_s" in entry:
             print(f"{name}: median {entry['median_s']:.3f} s (goal {entry['goal_s']} s)")
+    for module, entry in result["chi2_quantile_import_after_numpy"].items():
+        print(f"import {module}: median {entry['median_s']:.3f} s")
 
 
 if __name__ == "__main__":

@@ -74,25 +74,41 @@ class ObserverGroup(RunObserver):
 
 class BackgroundObserver(RunObserver):
     """An output that is slow to start (rerun-sdk takes a second to import), started on a
-    thread of its own so that the run's first command does not wait for it.
+    thread of its own once the first unit has spoken: by then the run's first command is
+    out, and the bench spends the units' power-on waiting, not computing.
 
     Hooks called before it exists are kept and replayed to it, in order, as soon as it does;
-    later ones go straight to it. `run_finished` waits for it, so its files are complete
-    when the run ends. An output that cannot start, or fails on the replay, costs a warning
-    and that output, never the run (as a Rerun viewer that cannot be reached does).
+    later ones go straight to it. `run_finished` starts it if nothing did and waits for it,
+    so its files are complete when the run ends. An output that cannot start, or fails on
+    the replay, costs a warning and that output, never the run (as a Rerun viewer that
+    cannot be reached does).
     """
 
+    # The hooks that start it: a unit's (sent after the unit answered) and the run's end.
+    STARTED_BY = frozenset(
+        {
+            "unit_identified",
+            "unit_state",
+            "protocol_event",
+            "measurement",
+            "samples",
+            "unit_finished",
+            "run_finished",
+        }
+    )
+
     def __init__(self, make: Callable[[], RunObserver], name: str):
+        self._make = make
         self._name = name
         self._lock = threading.Lock()
         self._observer: RunObserver | None = None
         self._pending: list[tuple[str, tuple[Any, ...]]] | None = []
+        self._thread: threading.Thread | None = None
         self._started = threading.Event()
-        threading.Thread(target=self._start, args=(make,), name=name, daemon=True).start()
 
-    def _start(self, make: Callable[[], RunObserver]) -> None:
+    def _start(self) -> None:
         try:
-            observer: RunObserver | None = make()
+            observer: RunObserver | None = self._make()
         except Exception as exc:
             logger.warning("%s did not start (%s); the run goes on without it", self._name, exc)
             observer = None
@@ -119,10 +135,14 @@ class BackgroundObserver(RunObserver):
         return hook
 
     def _forward(self, hook: str, args: tuple[Any, ...]) -> None:
-        if hook == "run_finished":
-            self._started.wait()
         with self._lock:
-            if self._pending is not None:
-                self._pending.append((hook, args))
-            elif self._observer is not None:
-                getattr(self._observer, hook)(*args)
+            if self._pending is None:  # started (or failed to): straight to it
+                if self._observer is not None:
+                    getattr(self._observer, hook)(*args)
+                return
+            self._pending.append((hook, args))
+            if self._thread is None and hook in self.STARTED_BY:
+                self._thread = threading.Thread(target=self._start, name=self._name, daemon=True)
+                self._thread.start()
+        if hook == "run_finished":
+            self._started.wait()  # it was queued: replayed once this is set

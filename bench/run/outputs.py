@@ -98,7 +98,7 @@ def build_observers(
     observers: list[RunObserver] = [database]
     if options.rerun != "off":
         # rerun-sdk takes a second to import: only a run that records pays for it, and on
-        # a thread of its own, while the bench already talks to the units.
+        # a thread of its own once a unit has answered.
         def recorder() -> RunObserver:
             from bench.recording import RerunRecorder
 

@@ -48,6 +48,21 @@ def test_hooks_before_it_starts_are_replayed_in_order_and_the_end_waits_for_it()
     ]
 
 
+def test_it_starts_only_once_a_unit_has_spoken() -> None:
+    made = threading.Event()
+
+    def make() -> RunObserver:
+        made.set()
+        return Log()
+
+    observer = BackgroundObserver(make, "a slow output")
+    observer.run_started({"run_id": "r1"})
+    observer.table_moved(0.1, {})  # the first move comes before the first command to a unit
+    assert not made.wait(0.2)
+    observer.protocol_event(0.2, 0, "info", "HELLO")
+    assert made.wait(5)
+
+
 def test_an_output_that_cannot_start_costs_a_warning_not_the_run(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
