@@ -7,11 +7,13 @@ started (`bench_time`); angles in degrees; records are those of docs/ARCHITECTUR
 
 from __future__ import annotations
 
+import logging
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 Record = Mapping[str, Any]
+logger = logging.getLogger(__name__)
 
 
 class RunObserver:
@@ -68,3 +70,79 @@ class ObserverGroup(RunObserver):
                     getattr(observer, name)(*args, **kwargs)
 
         return fan_out
+
+
+class BackgroundObserver(RunObserver):
+    """An output that is slow to start (rerun-sdk takes a second to import), started on a
+    thread of its own once the first unit has spoken: by then the run's first command is
+    out, and the bench spends the units' power-on waiting, not computing.
+
+    Hooks called before it exists are kept and replayed to it, in order, as soon as it does;
+    later ones go straight to it. `run_finished` starts it if nothing did and waits for it,
+    so its files are complete when the run ends. An output that cannot start, or fails on
+    the replay, costs a warning and that output, never the run (as a Rerun viewer that
+    cannot be reached does).
+    """
+
+    # The hooks that start it: a unit's (sent after the unit answered) and the run's end.
+    STARTED_BY = frozenset(
+        {
+            "unit_identified",
+            "unit_state",
+            "protocol_event",
+            "measurement",
+            "samples",
+            "unit_finished",
+            "run_finished",
+        }
+    )
+
+    def __init__(self, make: Callable[[], RunObserver], name: str):
+        self._make = make
+        self._name = name
+        self._lock = threading.Lock()
+        self._observer: RunObserver | None = None
+        self._pending: list[tuple[str, tuple[Any, ...]]] | None = []
+        self._thread: threading.Thread | None = None
+        self._started = threading.Event()
+
+    def _start(self) -> None:
+        try:
+            observer: RunObserver | None = self._make()
+        except Exception as exc:
+            logger.warning("%s did not start (%s); the run goes on without it", self._name, exc)
+            observer = None
+        with self._lock:
+            pending, self._pending = self._pending or [], None
+            try:
+                for hook, args in pending:
+                    if observer is not None:
+                        getattr(observer, hook)(*args)
+            except Exception as exc:
+                logger.warning("%s failed (%s); the run goes on without it", self._name, exc)
+                observer = None
+            self._observer = observer
+        self._started.set()
+
+    def __getattribute__(self, name: str) -> Any:
+        if name.startswith("_") or not hasattr(RunObserver, name):
+            return object.__getattribute__(self, name)
+        forward = object.__getattribute__(self, "_forward")
+
+        def hook(*args: Any) -> None:
+            forward(name, args)
+
+        return hook
+
+    def _forward(self, hook: str, args: tuple[Any, ...]) -> None:
+        with self._lock:
+            if self._pending is None:  # started (or failed to): straight to it
+                if self._observer is not None:
+                    getattr(self._observer, hook)(*args)
+                return
+            self._pending.append((hook, args))
+            if self._thread is None and hook in self.STARTED_BY:
+                self._thread = threading.Thread(target=self._start, name=self._name, daemon=True)
+                self._thread.start()
+        if hook == "run_finished":
+            self._started.wait()  # it was queued: replayed once this is set

@@ -97,6 +97,7 @@ def test_memory_fault_refuses_calibration_writes() -> None:
             "faults.reboots.1",
             "boot",
         ),
+        ("baudrate = 0\n", "baudrate", "0"),
     ],
 )
 def test_bad_profile_names_file_key_and_value(
