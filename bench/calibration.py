@@ -64,8 +64,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2 as chi2_distribution
 
+from bench.distributions import chi2_ppf
 from bench.model import (
     RawMeans,
     UnitParams,
@@ -330,7 +330,7 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 def _noise_scale(chi2: float, dof: float) -> float:
     """The Birge ratio sqrt(chi2 / dof) if a chi-square test refutes the noise model, else 1."""
-    if dof < 1.0 or chi2 <= chi2_distribution.ppf(NOISE_TEST_LEVEL, dof):
+    if dof < 1.0 or chi2 <= chi2_ppf(NOISE_TEST_LEVEL, dof):
         return 1.0
     return math.sqrt(chi2 / dof)
 

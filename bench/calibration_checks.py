@@ -15,9 +15,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from scipy.stats import chi2
-
 from bench import calibration as cal
+from bench.distributions import chi2_ppf
 from bench.run import checks as c
 
 # The estimator's sigma is the Cramer-Rao bound when its noise model holds (it is efficient);
@@ -92,7 +91,7 @@ def residual_chi2(name: str, outcome: CalibrationOutcome) -> c.Check:
     return c.check_limit(
         name,
         result.residual_chi2,
-        float(chi2.ppf(CHI2_QUANTILE, dof)),
+        chi2_ppf(CHI2_QUANTILE, dof),
         "",
         detail=f"{dof} degrees of freedom, chi2/dof {result.residual_chi2 / dof:.3f}; "
         f"limit its {CHI2_QUANTILE:.1%} quantile",

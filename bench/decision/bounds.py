@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import t as student_t
 
+from bench.distributions import t_ppf
 from bench.run.checks import rms_upper_bound
 
 FloatArray = NDArray[np.floating[Any]]
@@ -31,7 +31,7 @@ def t_factor(n: int, confidence: float) -> float:
     """t_{confidence, n-1} / sqrt(n): the mean's bound is |mean| +- this times the std."""
     if n < 2:
         return math.inf
-    return float(student_t.ppf(confidence, n - 1)) / math.sqrt(n)
+    return t_ppf(confidence, n - 1) / math.sqrt(n)
 
 
 def mean_and_std(errors: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
 
 from bench.decision.bounds import mean_abs_upper_bound, mean_and_std, rms_bound_factor
+from bench.distributions import chi2_cdf
 
 IntArray = NDArray[np.integer[Any]]
 
@@ -168,14 +168,14 @@ def rule_codes(rule: str, errors: ArrayLike, limits: AccuracyLimits) -> IntArray
 def simple_consumer_risk(n: int, limit_deg: float, bad_rms_deg: float) -> float:
     """P(the simple rule's RMS check accepts) for n independent zero-mean normal errors of
     true RMS `bad_rms_deg`: n rms^2 / bad^2 is chi-square(n), accepted when rms <= limit."""
-    return float(chi2.cdf(n * (limit_deg / bad_rms_deg) ** 2, n))
+    return chi2_cdf(n * (limit_deg / bad_rms_deg) ** 2, n)
 
 
 def guarded_consumer_risk(n: int, limit_deg: float, bad_rms_deg: float, confidence: float) -> float:
     """The same for the guarded rule's RMS check, accepted when rms * factor <= limit. At a
     bad RMS equal to the limit it is 1 - confidence, by the bound's construction."""
     factor = rms_bound_factor(n, confidence)
-    return float(chi2.cdf(n * (limit_deg / (factor * bad_rms_deg)) ** 2, n))
+    return chi2_cdf(n * (limit_deg / (factor * bad_rms_deg)) ** 2, n)
 
 
 def _result(

@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from bench.chi_square import chi2_ppf
+from bench.distributions import chi2_ppf
 
 Outcome = Literal["pass", "fail", "marginal", "skipped", "error"]
 
