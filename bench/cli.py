@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "decode": ("protocol.decode", "decode a serial capture or raw dump to JSON lines"),
     "results": ("bench.db.cli", "list or export results from the results database"),
     "mitm": ("bench.emulator.mitm", "a faulty serial line between the bench and a unit"),
+    "station": ("bench.station.cli", "the operator station: a web page that runs the line"),
 }
 
 

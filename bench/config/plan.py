@@ -20,6 +20,7 @@
     latitude_deg = 95.0
     [limits]                       # pass/fail limits; defaults are the unit's acceptance spec
     [unit_spec]                    # nominal error sources behind each predicted error
+    [[prompts]]                    # optional operator prompts, as in the station file
 
 Angles are the table's commanded 3-2-1 Euler angles in degrees, times instrument seconds.
 """
@@ -34,6 +35,7 @@ from pydantic import Field, PrivateAttr, ValidationInfo, field_validator
 from pydantic_core import PydanticCustomError
 
 from bench.config.loader import Heading, StrictModel, load_toml
+from bench.config.prompts import Prompt
 
 UNIT_DEFAULT_SAMPLE_S = 50.0
 """ICD A.5: the unit's default sample time per position."""
@@ -175,6 +177,8 @@ class Plan(StrictModel):
     latitude_range: LatitudeRangeStep | None = None
     limits: Limits = Limits()
     unit_spec: UnitSpec = UnitSpec()
+    # Asked after the station's own prompts (optional; see bench.config.prompts).
+    prompts: list[Prompt] = Field(default_factory=list)
     # Last, so that its validator sees every section it depends on.
     steps: list[StepName] = Field(min_length=1)
 

@@ -17,6 +17,9 @@ table's zero, which serial port each slot's unit is on). Its file is TOML:
     baudrate = 115200
     slot = 0
     slot_offset_deg = 0.0
+    [[prompts]]                     # optional: what the operator does by hand, and when
+    when = "before_first_move"
+    text = "Mount the units and close the cover"
 
 Command-line options may replace the ports, the table URL, the latitude, the north offset and
 the time scale for one run (`with_overrides`); the result is validated like the file.
@@ -37,6 +40,7 @@ from pydantic import AfterValidator, Field, ValidationError, field_validator
 from pydantic_core import PydanticCustomError
 
 from bench.config.loader import Heading, StrictModel, load_toml
+from bench.config.prompts import Prompt
 from bench.errors import BadInput
 
 MODBUS_TCP_PORT = 502
@@ -153,6 +157,8 @@ class Station(StrictModel):
     time_scale: float = Field(default=1.0, gt=0, allow_inf_nan=False)
     table: TableSection
     units: list[UnitSlot] = Field(min_length=1)
+    # What the operator is asked to do by hand (optional; see bench.config.prompts).
+    prompts: list[Prompt] = Field(default_factory=list)
 
     @field_validator("units")
     @classmethod

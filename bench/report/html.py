@@ -38,7 +38,7 @@ def write_html(report: Mapping[str, Any], path: Path) -> Path:
 
 def unit_plots(unit: Mapping[str, Any]) -> dict[str, Markup]:
     """Azimuth error against heading and against tilt, with the predicted band; its histogram."""
-    rows = [row for row in map(_plot_row, unit.get("measurements", [])) if row is not None]
+    rows = [row for row in map(plot_row, unit.get("measurements", [])) if row is not None]
     slot = unit.get("slot")
     by_heading = [BandPoint(r["heading"], r["error"], r["band"], r["label"]) for r in rows]
     by_tilt = [BandPoint(r["tilt"], r["error"], r["band"], r["label"]) for r in rows]
@@ -74,7 +74,7 @@ def tilt_deg(pitch_deg: float, roll_deg: float) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, cosine))))
 
 
-def _plot_row(measurement: Mapping[str, Any]) -> dict[str, Any] | None:
+def plot_row(measurement: Mapping[str, Any]) -> dict[str, Any] | None:
     """The numbers one measurement puts on the plots, or None when it has no azimuth error."""
     error = (measurement.get("error") or {}).get("azimuth_deg")
     truth = measurement.get("truth") or {}

@@ -76,6 +76,23 @@ def add_station_options(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"wall seconds a lost serial port gets to come back (default {RECONNECT_WINDOW_S:g})",
     )
+    parser.add_argument(
+        "--serial",
+        action="append",
+        default=[],
+        metavar="S",
+        help="the serial scanned for a slot, once per slot ('' for none): checked at power-on",
+    )
+    parser.add_argument("--operator", metavar="NAME", help="who runs it, for the report")
+    answers = parser.add_mutually_exclusive_group()
+    answers.add_argument(
+        "--yes", action="store_true", help="answer every operator prompt with its first button"
+    )
+    answers.add_argument(
+        "--station-answers",
+        action="store_true",
+        help="prompts are answered through the run folder (by `northbench station`)",
+    )
 
 
 def options_from(args: argparse.Namespace, plan: Path) -> RunOptions:
@@ -121,6 +138,9 @@ def options_from(args: argparse.Namespace, plan: Path) -> RunOptions:
         resume=getattr(args, "resume", None),
         progress=not args.no_progress,
         reconnect_s=args.reconnect_s,
+        serials=args.serial,
+        operator=args.operator,
+        answers="yes" if args.yes else "station" if args.station_answers else "terminal",
     )
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as dt
+import os
 import secrets
 import shutil
 import subprocess
@@ -31,14 +32,17 @@ from bench.errors import BadInput, BenchError, RunAborted
 from bench.run import evaluate
 from bench.run.checks import run_verdict
 from bench.run.emulated import emulator_for
+from bench.run.identity import ScannedSerialGuard, check_scanned_serials
 from bench.run.journal import Journal, JournaledState, read_journal
 from bench.run.observer import ObserverGroup, RunObserver
 from bench.run.outputs import build_observers, write_outputs
 from bench.run.preflight import check_plan_fits_table
+from bench.run.prompts import AnswerMode, OperatorPrompts, answerer_for
 from bench.run.sequencer import Sequencer, UnitSession, utc_now
 from bench.run.signals import Interrupted, stop_signals_raise
 from bench.run.state import RunState
-from bench.safe_names import safe_component
+from bench.safe_names import printable, safe_component
+from protocol.messages import SERIAL_SIZE
 
 if TYPE_CHECKING:
     from bench.emulator.runner import EmulatorHandle
@@ -66,6 +70,11 @@ class RunOptions:
     reconnect_s: float = RECONNECT_WINDOW_S
     # A running in-process emulator to use instead of starting one (calibrate --verify).
     emulator: EmulatorHandle | None = None
+    # The serials the operator scanned, one per slot ("" for none); empty: none at all.
+    serials: list[str] = field(default_factory=list)
+    operator: str | None = None
+    # Who answers the operator prompts (bench.run.prompts).
+    answers: AnswerMode = "terminal"
 
     @property
     def results_db(self) -> str | Path:
@@ -152,6 +161,8 @@ def _report_header(
             if options.emulate
             else None
         ),
+        "operator": options.operator,
+        "scanned_serials": options.serials or None,
     }
 
 
@@ -188,6 +199,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     # The emulator, if any, stands on the same map: it is read once, for both.
     table_map = load_table_map(station.table.map)
     check_plan_fits_table(plan, options.plan_path, table_map)
+    scanned = scanned_serials(options.serials, station)
 
     with stop_signals_raise() as signals, emulator_for(options, station, table_map) as station:
         run_id = resume_state.header["run_id"] if resume_state else new_run_id()
@@ -234,8 +246,16 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                     header=header,
                     units=[{"slot": u.slot, "port": u.port} for u in station.units],
                 )
+            # The operator station follows (and can interrupt) the process running the run.
+            record("process", pid=os.getpid(), started=utc_now())
+            serial_guard = ScannedSerialGuard(scanned)
             observer = ObserverGroup(
-                build_observers(options, run_id, staging, _expected_measurements(plan, station))
+                [
+                    serial_guard,
+                    *build_observers(
+                        options, run_id, staging, _expected_measurements(plan, station)
+                    ),
+                ]
             )
             sessions = [
                 UnitSession(
@@ -264,12 +284,22 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 power_control=table_map.coils is not None,
                 started=started_wall,
             )
+            serial_guard.sequencer = sequencer
+            prompts = OperatorPrompts(
+                [*station.prompts, *plan.prompts],
+                facts,
+                answerer_for(options.answers, staging, options.operator),
+            )
             observer.run_started(state.report())
             if resume_state is not None:
                 _replay_measurements(state, observer)
                 sequencer.reestablish_all()
+            # Nothing has moved yet: the operator's hands first, then the scanned serials.
+            prompts.ask("before_first_move")
+            check_scanned_serials(sequencer, scanned)
             work(Bench(sequencer, station, plan, staging))
             sequencer.judge()
+            prompts.ask("end")
         except BaseException as exc:
             failure = exc
         finally:
@@ -315,6 +345,23 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 raise Interrupted("interrupted") from None
             raise failure
         return report, run_dir
+
+
+def scanned_serials(serials: list[str], station: Station) -> dict[int, str]:
+    """`--serial`, once per slot in slot order, as {slot: serial}; "" checks nothing."""
+    if not serials:
+        return {}
+    if len(serials) != len(station.units):
+        raise BadInput(
+            f"--serial: given {len(serials)} times for {len(station.units)} unit slot(s), "
+            f"one per slot (value: {serials!r})"
+        )
+    for serial in serials:
+        if serial != printable(serial) or len(serial.encode("utf-8")) > SERIAL_SIZE:
+            raise BadInput(
+                f"--serial: at most {SERIAL_SIZE} printable characters (value: {serial!r})"
+            )
+    return {unit.slot: serial for unit, serial in zip(station.units, serials, strict=True)}
 
 
 def _stop_table(table: RateTable) -> bool:
@@ -372,6 +419,8 @@ def _resume_options(options: RunOptions, state: RunState) -> RunOptions:
         emulate=options.emulate or emulator is not None,
         profiles=options.profiles or [Path(p) for p in (emulator or {}).get("profiles", [])],
         units=(emulator or {}).get("units", options.units),
+        serials=options.serials or state.header.get("scanned_serials") or [],
+        operator=options.operator or state.header.get("operator"),
     )
 
 

@@ -74,6 +74,8 @@ class RunState:
     wall_s: float = 0.0
     error: str | None = None
     complete: bool = False
+    # Operator prompts: each one asked, with its answer (button, operator, by, answered).
+    prompts: list[dict[str, Any]] = field(default_factory=list)
 
     def apply(self, entry: Mapping[str, Any]) -> None:
         """One journal entry into the state (see `Journal.append` calls in the sequencer)."""
@@ -97,6 +99,23 @@ class RunState:
         elif kind == "skipped":
             if entry["item"] not in self.skipped:
                 self.skipped.append(dict(entry["item"]))
+        elif kind == "prompt":
+            # A prompt asked again (the run was interrupted while it was open) is one prompt.
+            self.prompts = [p for p in self.prompts if p["id"] != entry["prompt"]["id"]]
+            self.prompts.append(
+                {**entry["prompt"], "asked": entry["asked"], "button": None, "operator": None}
+            )
+        elif kind == "answer":
+            for prompt in self.prompts:
+                if prompt["id"] == entry["prompt"]:
+                    prompt.update(
+                        button=entry["button"],
+                        operator=entry["operator"],
+                        by=entry["by"],
+                        answered=entry["answered"],
+                    )
+        elif kind == "process":
+            pass  # which process runs the run now: for the operator station, not the report
         elif kind == "end":
             self.verdict = entry["verdict"]
             self.finished = entry["finished"]
@@ -116,6 +135,7 @@ class RunState:
             "wall_s": self.wall_s,
             "error": self.error,
             "skipped": self.skipped,
+            "prompts": self.prompts,
             "units": [self.units[slot].as_report() for slot in sorted(self.units)],
             "timeline": self.timeline,
         }
