@@ -47,16 +47,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def token_for(args: argparse.Namespace) -> tuple[str | None, str | None]:
+    """The token changing requests need, and the one generated here (to print once): any
+    address but loopback needs one."""
+    if args.token is not None:
+        return args.token, None
+    if args.host in LOOPBACK:
+        return None, None
+    generated = secrets.token_urlsafe(24)
+    return generated, generated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.station is None and not args.emulate:
         raise BadInput("--station: a station file is needed (or --emulate)")
     if args.units < 1:
         raise BadInput(f"--units: must be at least 1 (value: {args.units})")
-    token = args.token
-    generated = None
-    if token is None and args.host not in LOOPBACK:
-        token = generated = secrets.token_urlsafe(24)
+    token, generated = token_for(args)
     plans = args.plan or DEFAULT_PLANS
     names = [load_plan(plan).name for plan in plans]  # a bad plan is bad input now, not later
     station = load_station(args.station or EMULATOR_STATION)

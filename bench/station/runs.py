@@ -98,9 +98,12 @@ class FollowedRun:
         return self.state.finished is not None
 
     def status(self) -> str:
-        """running, waiting (for the operator), interrupted, or done."""
+        """running, waiting (for the operator), interrupted (Abort, Ctrl-C, a killed
+        process), stopped (the run could not go on: a link lost, a wrong unit), or done."""
         if self.ended:
-            return "done" if self.state.complete else "interrupted"
+            if self.state.complete:
+                return "done"
+            return "interrupted" if "interrupted" in (self.state.error or "") else "stopped"
         if not process_alive(self.pid):
             return "interrupted"  # the run's process died without its end (SIGKILL, power)
         return "waiting" if open_prompt(self.state) else "running"

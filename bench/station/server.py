@@ -165,9 +165,9 @@ class Station:
         status = view["status"]
         idle = not self._busy
         return {
-            "start": idle and status in ("idle", "done", "interrupted"),
+            "start": idle and status in ("idle", "done", "interrupted", "stopped"),
             "abort": status in ("running", "waiting"),
-            "resume": idle and status == "interrupted",
+            "resume": idle and status in ("interrupted", "stopped"),
         }
 
     def page_context(self, serial_filter: str) -> dict[str, Any]:
@@ -208,7 +208,7 @@ class Station:
     def resume(self) -> str | None:
         with self._lock:
             run = self.run
-            if run is None or run.status() != "interrupted" or self.config.runs.busy():
+            if run is None or run.status() not in ("interrupted", "stopped") or self._busy:
                 return "no interrupted run to resume"
             folder = run.folder(self.config.out_dir)
             if folder is None:

@@ -54,11 +54,11 @@ def slot_view(run: FollowedRun | None, slot: int) -> dict[str, Any]:
     orientation_done = sum(m["step"] == "orientation" for m in unit.measurements)
     orientation_total = orientations_in_plan(run)
     verdict = unit.verdict if (run.ended or unit.checks) and unit.verdict in VERDICT_WORDS else None
-    if status == "interrupted":
-        verdict_word = "INTERRUPTED"
-    else:
-        verdict_word = VERDICT_WORDS.get(verdict or "", "")
-    notes = [e["detail"] for e in unit.events if e.get("kind") == "serial_mismatch"]
+    cut_short = status in ("interrupted", "stopped")
+    verdict_word = status.upper() if cut_short else VERDICT_WORDS.get(verdict or "", "")
+    notes = [
+        f"serial mismatch: {e['detail']}" for e in unit.events if e["kind"] == "serial_mismatch"
+    ]
     if run.ended and state.error and not notes:
         notes.append(state.error)
     return {
@@ -78,11 +78,12 @@ def slot_view(run: FollowedRun | None, slot: int) -> dict[str, Any]:
         "progress": 1.0 if status == "done" else (done / total if total else 0.0),
         "time_left": "" if run.ended else time_left(run, unit.measurements, total - done),
         "plot": live_plot(slot, unit.measurements),
-        "verdict": "interrupted" if status == "interrupted" else verdict,
+        "verdict": "interrupted" if cut_short else verdict,
         "verdict_word": verdict_word,
-        "failed": [
-            f"{c['name']} ({c['outcome']})" for c in unit.checks if c["outcome"] in NOT_PASSED
-        ],
+        # A run cut short has every check not measured: its reason is the note, not a list.
+        "failed": []
+        if cut_short
+        else [f"{c['name']} ({c['outcome']})" for c in unit.checks if c["outcome"] in NOT_PASSED],
         "notes": notes,
     }
 

@@ -141,3 +141,12 @@ def emulator_station_with_prompts(path: Path, prompts: str) -> Path:
     text = text.replace('map = "../tables/default.toml"', f'map = "{FIXTURES}/tables/default.toml"')
     path.write_text(text + "\n" + prompts)
     return path
+
+
+def patient_profile(folder: Path) -> Path:
+    """The good unit, but one that does not power itself off after 30 idle minutes: at a
+    time scale of 300 those are 6 wall seconds, less than a test spends between two runs."""
+    text = (UNITS / "good.toml").read_text()
+    path = folder / "good-patient.toml"
+    path.write_text(text.replace("idle_power_off_s = 1800.0", "idle_power_off_s = 1e6"))
+    return path

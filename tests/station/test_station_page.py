@@ -18,6 +18,7 @@ from tests.station.station_helpers import (
     ACCEPTANCE,
     emulated,
     emulator_station_with_prompts,
+    patient_profile,
     running_station,
 )
 
@@ -34,7 +35,8 @@ def progress_of(page, slot: int = 0) -> float:
 
 
 def test_pass_then_abort_and_resume_then_a_wrong_serial(tmp_path, page, screenshots):
-    args = [*emulated("good", time_scale=300), f"--plan={ACCEPTANCE}"]
+    unit = patient_profile(tmp_path)
+    args = [*emulated(time_scale=300), f"--profile={unit}", f"--plan={ACCEPTANCE}"]
     with running_station(tmp_path / "out", *args) as station:
         page.goto(station.url)
         expect(slot_status(page)).to_contain_text("idle")
