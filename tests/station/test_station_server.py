@@ -8,7 +8,6 @@ import os
 import re
 import signal
 import time
-from pathlib import Path
 
 import pytest
 
@@ -39,6 +38,7 @@ def test_a_killed_server_leaves_its_run_to_finish_and_a_new_server_shows_it(tmp_
         assert report["verdict"] == "pass" and report["complete"] is True
         with running_station(out, "--emulate", "--time-scale=300") as second:
             status, body = second.get("/")
+            assert status == 200
             page = body.decode()
             live = re.search(r'id="live-0"[^>]*>(.*?)</div>\s*</section>', page, re.S)
             assert live is not None
