@@ -10,6 +10,7 @@ the move does not lose it.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,10 @@ from bench.errors import BadInput
 from bench.run.journal import JOURNAL_NAME
 from bench.run.state import RunState
 
-STATION_FOLDER = ".station"  # the server's own files (logs, the emulated station) in OUT
+STATION_FOLDER = ".station"
+# A run writes the line naming its process right after its header; a journal without one
+# that has not changed for this long is a run that died before it.
+PROCESS_RECORD_S = 10.0  # the server's own files (logs, the emulated station) in OUT
 
 
 def run_folders(out_dir: Path) -> list[Path]:
@@ -104,9 +108,17 @@ class FollowedRun:
             if self.state.complete:
                 return "done"
             return "interrupted" if "interrupted" in (self.state.error or "") else "stopped"
+        if self.pid is None and time.time() - self._mtime() < PROCESS_RECORD_S:
+            return "running"  # its header is written, the line naming its process comes next
         if not process_alive(self.pid):
             return "interrupted"  # the run's process died without its end (SIGKILL, power)
         return "waiting" if open_prompt(self.state) else "running"
+
+    def _mtime(self) -> float:
+        try:
+            return self.journal.stat().st_mtime
+        except OSError:
+            return 0.0
 
     def close(self) -> None:
         if self._file is not None:

@@ -89,7 +89,7 @@ class Station:
                 if self.starting_since is not None or now - last_scan > RESCAN_S:
                     last_scan = now
                     changed |= self._look_for_newer_run()
-                if self.run is not None:
+                if self.run is not None and self.starting_since is None:
                     status = self.run.status()
                     with contextlib.suppress(OSError):
                         changed |= self.run.poll()

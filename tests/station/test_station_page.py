@@ -8,11 +8,11 @@ held, the move counter). Several scenarios share one station, as a shift's runs 
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 
 import pytest
-from playwright.sync_api import expect
 
 from tests.station.station_helpers import (
     ACCEPTANCE,
@@ -21,6 +21,13 @@ from tests.station.station_helpers import (
     patient_profile,
     running_station,
 )
+
+try:
+    from playwright.sync_api import expect
+except ImportError:  # CI installs it (the test extras): there a missing one fails the run
+    if os.environ.get("CI") == "true":
+        raise
+    pytest.skip("playwright is not installed (pip install '.[test]')", allow_module_level=True)
 
 pytestmark = pytest.mark.e2e
 PASSED = re.compile("PASS|MARGINAL")
@@ -64,6 +71,8 @@ def test_pass_then_abort_and_resume_then_a_wrong_serial(tmp_path, page, screensh
         with page.expect_popup() as popup:
             page.get_by_role("link", name="report").first.click()
         expect(popup.value.locator("#verdict")).to_contain_text("PASS")
+        popup.value.close()  # a page in a background tab gets no animation frames
+        page.bring_to_front()
         report = station.report()
         assert (report["verdict"], report["operator"]) == ("pass", "Anna")
         assert report["scanned_serials"] == ["NF-0001"]
@@ -73,7 +82,12 @@ def test_pass_then_abort_and_resume_then_a_wrong_serial(tmp_path, page, screensh
         page.get_by_role("combobox", name="Plan").select_option(label="acceptance")
         expect(page.get_by_role("button", name="Start")).to_be_enabled(timeout=30_000)
         page.get_by_role("button", name="Start").click()
-        expect(slot_status(page)).to_contain_text("orientation 2 of 20", timeout=60_000)
+        page.wait_for_function(
+            "() => document.querySelector('#live-0 .step')?.textContent"
+            ".includes('orientation 3 of 20')",
+            polling=20,
+            timeout=60_000,
+        )
         page.get_by_role("button", name="Abort").click()
         expect(slot_status(page)).to_contain_text("interrupted", timeout=30_000)
         status = station.table_status()
