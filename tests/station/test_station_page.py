@@ -58,15 +58,19 @@ def test_pass_then_abort_and_resume_then_a_wrong_serial(tmp_path, page, screensh
         # Start: the progress advances and the verdict becomes PASS; the report opens.
         page.get_by_role("button", name="Start").click()
         seen: list[float] = []
+        mid_run = screenshots / "station-mid-run.png"
+        mid_run.unlink(missing_ok=True)
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and "PASS" not in slot_status(page).inner_text():
             seen.append(progress_of(page))
-            if 0.2 < seen[-1] < 1 and not (screenshots / "station-mid-run.png").exists():
-                page.screenshot(path=screenshots / "station-mid-run.png")
+            if 0.2 < seen[-1] < 1 and not mid_run.exists():
+                page.screenshot(path=mid_run)
             time.sleep(0.2)
         expect(slot_status(page)).to_contain_text("PASS")
         partial = [value for value in seen if 0 < value < 1]
         assert len(set(partial)) >= 2 and partial == sorted(partial), seen
+        assert mid_run.exists()
+        expect(page.locator("#banner .report-link")).to_be_visible(timeout=30_000)
         page.screenshot(path=screenshots / "station-pass.png")
         with page.expect_popup() as popup:
             page.get_by_role("link", name="report").first.click()
@@ -169,6 +173,7 @@ def test_four_slots_get_four_verdicts(tmp_path, page, screenshots):
             verdict = slot_status(page, slot).locator(".verdict")
             expect(verdict).to_have_text(word, timeout=120_000)
         expect(slot_status(page, 1)).to_contain_text("azimuth")  # the failed checks named
+        expect(page.locator("#banner .report-link")).to_be_visible(timeout=30_000)
         page.screenshot(path=screenshots / "station-fail.png")
         verdicts = [unit["verdict"] for unit in station.report()["units"]]
         assert verdicts[1:3] == ["fail", "fail"]
