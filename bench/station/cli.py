@@ -14,13 +14,18 @@ import secrets
 import signal
 import sys
 import threading
+from http.server import ThreadingHTTPServer
 from pathlib import Path
 
 from bench.config.plan import load_plan
 from bench.config.station import load_station
 from bench.errors import BadInput
 from bench.run.cli import DEFAULT_PLAN, EMULATOR_STATION, FIXTURES, _Parser
-from bench.station.emulated import start_emulator_process, write_emulated_station
+from bench.station.emulated import (
+    EmulatorProcess,
+    start_emulator_process,
+    write_emulated_station,
+)
 from bench.station.launcher import RunCommand
 from bench.station.runs import ensure_station_folder
 from bench.station.server import Station, StationConfig, make_server
@@ -67,54 +72,62 @@ def main(argv: list[str] | None = None) -> int:
     token, generated = token_for(args)
     plans = args.plan or DEFAULT_PLANS
     names = [load_plan(plan).name for plan in plans]  # a bad plan is bad input now, not later
-    station = load_station(args.station or EMULATOR_STATION)
-    out_dir = args.out
-    folder = ensure_station_folder(out_dir)
-    emulator = None
-    runs = RunCommand(station=args.station or EMULATOR_STATION, out_dir=out_dir, db_url=args.db)
-    if args.emulate:
-        if args.time_scale is not None:
-            station = station.model_copy(update={"time_scale": args.time_scale})
-        emulator = start_emulator_process(station, args.profile, args.units, folder)
-        runs.station = write_emulated_station(station, emulator, folder / "emulated-station.toml")
-        runs.instruments, runs.table = emulator.ports, emulator.table_url
-        station = load_station(runs.station)
+    station_file = args.station or EMULATOR_STATION
+    station = load_station(station_file)
+    folder = ensure_station_folder(args.out)
+    runs = RunCommand(station=station_file, out_dir=args.out, db_url=args.db)
+    emulator: EmulatorProcess | None = None
     try:
-        return _serve_station(args, station, plans, names, runs, token, generated, emulator)
+        if args.emulate:
+            if args.time_scale is not None:
+                station = station.model_copy(update={"time_scale": args.time_scale})
+            emulator = start_emulator_process(station, args.profile, args.units, folder)
+            runs.station = write_emulated_station(station, emulator, folder / "emulated.toml")
+            # A resumed run gets today's endpoints, not those its folder recorded.
+            runs.instruments, runs.table = emulator.ports, emulator.table_url
+            station = load_station(runs.station)
+        config = StationConfig(
+            name=station.name,
+            slots=[unit.slot for unit in station.units],
+            plans=[plan.resolve() for plan in plans],
+            plan_names=names,
+            out_dir=args.out,
+            db_url=args.db or str(args.out / "results.sqlite"),
+            runs=runs,
+            token=token,
+        )
+        try:
+            server = make_server(Station(config), args.host, args.port)
+        except OSError as exc:
+            raise BadInput(f"--host/--port: cannot listen there: {exc}") from None
+        print(json.dumps(announcement(server, args.out, generated, emulator)), flush=True)
     except BaseException:
         if emulator is not None:
             emulator.stop()
         raise
+    return _serve(server, config, emulator)
 
 
-def _serve_station(args, station, plans, names, runs, token, generated, emulator) -> int:
-    out_dir = args.out
-    config = StationConfig(
-        name=station.name,
-        slots=[unit.slot for unit in station.units],
-        plans=[plan.resolve() for plan in plans],
-        plan_names=names,
-        out_dir=out_dir,
-        db_url=args.db or str(out_dir / "results.sqlite"),
-        runs=runs,
-        token=token,
-    )
-    try:
-        server = make_server(Station(config), args.host, args.port)
-    except OSError as exc:
-        raise BadInput(f"--host/--port: cannot listen on {args.host}:{args.port}: {exc}") from None
+def announcement(
+    server: ThreadingHTTPServer,
+    out_dir: Path,
+    generated: str | None,
+    emulator: EmulatorProcess | None,
+) -> dict[str, object]:
+    """The one JSON line printed before serving: the URL, a generated token, the emulator."""
     host, port = server.server_address[:2]
     shown_host = f"[{host}]" if ":" in str(host) else host
-    line = {"url": f"http://{shown_host}:{port}/", "out": str(out_dir)}
+    line: dict[str, object] = {"url": f"http://{shown_host}:{port}/", "out": str(out_dir)}
     if generated is not None:
         line["token"] = generated
     if emulator is not None:
         line["emulator"] = {"pid": emulator.pid, **emulator.endpoints}
-    print(json.dumps(line), flush=True)
-    return _serve(server, config, emulator)
+    return line
 
 
-def _serve(server, config: StationConfig, emulator) -> int:
+def _serve(
+    server: ThreadingHTTPServer, config: StationConfig, emulator: EmulatorProcess | None
+) -> int:
     station: Station = server.RequestHandlerClass.station
     follower = threading.Thread(target=station.follow, name="station-follower", daemon=True)
     follower.start()

@@ -13,7 +13,7 @@ import time
 import urllib.error
 import urllib.parse
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,14 +72,17 @@ class StationProcess:
             found.append(run)
         return found
 
-    def report(self, timeout_s: float = 60.0) -> dict:
-        """The newest run's report.json, once written."""
+    def report(self, timeout_s: float = 60.0, until: Callable[[dict], bool] | None = None) -> dict:
+        """The newest run's report.json, once written (and, with `until`, once it says so:
+        a resumed run rewrites the report its interruption wrote)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             reports = sorted(self.out.glob("*/*/report.json"), key=lambda p: p.parent.name)
             if reports:
                 with contextlib.suppress(json.JSONDecodeError):
-                    return json.loads(reports[-1].read_text())
+                    report = json.loads(reports[-1].read_text())
+                    if until is None or until(report):
+                        return report
             time.sleep(0.1)
         raise AssertionError("no report.json was written")
 

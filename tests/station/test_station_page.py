@@ -98,13 +98,13 @@ def test_pass_then_abort_and_resume_then_a_wrong_serial(tmp_path, page, screensh
         assert not status.moving and not status.fault
         time.sleep(0.5)
         assert station.table_status().move_count == status.move_count
-        interrupted = station.report()
+        interrupted = station.report(until=lambda new: new["run_id"] != report["run_id"])
         assert interrupted["run_id"] != report["run_id"]
         assert interrupted["complete"] is False and "interrupted" in interrupted["error"]
         # Resume completes the same run into the same report.
         page.get_by_role("button", name="Resume").click()
         expect(slot_status(page).locator(".verdict")).to_have_text("PASS", timeout=90_000)
-        resumed = station.report()
+        resumed = station.report(until=lambda report: report["complete"])
         assert resumed["run_id"] == interrupted["run_id"]
         assert resumed["complete"] is True and resumed["verdict"] == "pass"
 
@@ -115,7 +115,7 @@ def test_pass_then_abort_and_resume_then_a_wrong_serial(tmp_path, page, screensh
         page.get_by_role("button", name="Start").click()
         expect(slot_status(page)).to_contain_text("serial mismatch", timeout=60_000)
         expect(slot_status(page)).to_contain_text("NF-9999")
-        mismatch = station.report()
+        mismatch = station.report(until=lambda new: new["run_id"] != resumed["run_id"])
         assert "'NF-9999'" in mismatch["error"] and "'NF-0001'" in mismatch["error"]
         assert mismatch["units"][0]["measurements"] == []
         assert station.table_status().move_count == moves
