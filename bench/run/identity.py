@@ -9,13 +9,38 @@ verdict (it was never measured): the run stops, the report names both serials, e
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
+from bench.config.station import Station
 from bench.drivers.northfinder import UnitLost
-from bench.errors import RunAborted
+from bench.errors import BadInput, RunAborted
 from bench.run.observer import RunObserver
 from bench.run.sequencer import Sequencer
 from bench.safe_names import printable
+from protocol.messages import SERIAL_SIZE
+
+
+def serial_problem(serial: str) -> str | None:
+    """Why a scanned serial cannot be a unit's (None: it can): the ICD's 16 printable bytes."""
+    if serial != printable(serial) or len(serial.encode("utf-8")) > SERIAL_SIZE:
+        return f"at most {SERIAL_SIZE} printable characters"
+    return None
+
+
+def scanned_serials(serials: Sequence[str], station: Station) -> dict[int, str]:
+    """`--serial`, once per slot in slot order, as {slot: serial}; "" checks nothing."""
+    if not serials:
+        return {}
+    if len(serials) != len(station.units):
+        raise BadInput(
+            f"--serial: given {len(serials)} times for {len(station.units)} unit slot(s), "
+            f"one per slot (value: {list(serials)!r})"
+        )
+    for serial in serials:
+        problem = serial_problem(serial)
+        if problem:
+            raise BadInput(f"--serial: {problem} (value: {serial!r})")
+    return {unit.slot: serial for unit, serial in zip(station.units, serials, strict=True)}
 
 
 class SerialMismatch(RunAborted):

@@ -32,7 +32,7 @@ from bench.errors import BadInput, BenchError, RunAborted
 from bench.run import evaluate
 from bench.run.checks import run_verdict
 from bench.run.emulated import emulator_for
-from bench.run.identity import ScannedSerialGuard, check_scanned_serials
+from bench.run.identity import ScannedSerialGuard, check_scanned_serials, scanned_serials
 from bench.run.journal import Journal, JournaledState, read_journal
 from bench.run.observer import ObserverGroup, RunObserver
 from bench.run.outputs import build_observers, write_outputs
@@ -41,8 +41,7 @@ from bench.run.prompts import AnswerMode, OperatorPrompts, answerer_for
 from bench.run.sequencer import Sequencer, UnitSession, utc_now
 from bench.run.signals import Interrupted, stop_signals_raise
 from bench.run.state import RunState
-from bench.safe_names import printable, safe_component
-from protocol.messages import SERIAL_SIZE
+from bench.safe_names import safe_component
 
 if TYPE_CHECKING:
     from bench.emulator.runner import EmulatorHandle
@@ -345,23 +344,6 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 raise Interrupted("interrupted") from None
             raise failure
         return report, run_dir
-
-
-def scanned_serials(serials: list[str], station: Station) -> dict[int, str]:
-    """`--serial`, once per slot in slot order, as {slot: serial}; "" checks nothing."""
-    if not serials:
-        return {}
-    if len(serials) != len(station.units):
-        raise BadInput(
-            f"--serial: given {len(serials)} times for {len(station.units)} unit slot(s), "
-            f"one per slot (value: {serials!r})"
-        )
-    for serial in serials:
-        if serial != printable(serial) or len(serial.encode("utf-8")) > SERIAL_SIZE:
-            raise BadInput(
-                f"--serial: at most {SERIAL_SIZE} printable characters (value: {serial!r})"
-            )
-    return {unit.slot: serial for unit, serial in zip(station.units, serials, strict=True)}
 
 
 def _stop_table(table: RateTable) -> bool:

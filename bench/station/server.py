@@ -25,6 +25,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import jinja2
 
+from bench.run.identity import serial_problem
 from bench.run.prompts import ANSWERS_NAME
 from bench.safe_names import printable
 from bench.station import history
@@ -32,7 +33,6 @@ from bench.station.files import content_type, run_file
 from bench.station.launcher import RunCommand, interrupt
 from bench.station.runs import FollowedRun, newest_run, open_prompt, report_of
 from bench.station.view import run_view, slot_views
-from protocol.messages import SERIAL_SIZE
 
 POLL_S = 0.05
 # Without a run of ours to watch, a run started elsewhere is looked for this often.
@@ -252,12 +252,11 @@ def render_page(context: dict[str, Any]) -> str:
 
 
 def checked_serial(text: str) -> str:
-    """A scanned serial: what a barcode reader types, at most the ICD's 16 bytes."""
+    """A scanned serial from the form: what a barcode reader types, checked as --serial is."""
     serial = text.strip()
-    if serial != printable(serial) or len(serial.encode("utf-8")) > SERIAL_SIZE:
-        raise ValueError(
-            f"serial {printable(serial)!r}: at most {SERIAL_SIZE} printable characters"
-        )
+    problem = serial_problem(serial)
+    if problem:
+        raise ValueError(f"serial {printable(serial)!r}: {problem}")
     return serial
 
 
