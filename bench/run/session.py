@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as dt
+import os
 import secrets
 import shutil
 import subprocess
@@ -31,10 +32,12 @@ from bench.errors import BadInput, BenchError, RunAborted
 from bench.run import evaluate
 from bench.run.checks import run_verdict
 from bench.run.emulated import emulator_for
+from bench.run.identity import ScannedSerialGuard, check_scanned_serials, scanned_serials
 from bench.run.journal import Journal, JournaledState, read_journal
 from bench.run.observer import ObserverGroup, RunObserver
 from bench.run.outputs import build_observers, write_outputs
 from bench.run.preflight import check_plan_fits_table
+from bench.run.prompts import AnswerMode, OperatorPrompts, answerer_for
 from bench.run.sequencer import Sequencer, UnitSession, utc_now
 from bench.run.signals import Interrupted, stop_signals_raise
 from bench.run.state import RunState
@@ -66,6 +69,11 @@ class RunOptions:
     reconnect_s: float = RECONNECT_WINDOW_S
     # A running in-process emulator to use instead of starting one (calibrate --verify).
     emulator: EmulatorHandle | None = None
+    # The serials the operator scanned, one per slot ("" for none); empty: none at all.
+    serials: list[str] = field(default_factory=list)
+    operator: str | None = None
+    # Who answers the operator prompts (bench.run.prompts).
+    answers: AnswerMode = "terminal"
 
     @property
     def results_db(self) -> str | Path:
@@ -158,6 +166,8 @@ def _report_header(
             if options.emulate
             else None
         ),
+        "operator": options.operator,
+        "scanned_serials": options.serials or None,
     }
 
 
@@ -194,6 +204,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     # The emulator, if any, stands on the same map: it is read once, for both.
     table_map = load_table_map(station.table.map)
     check_plan_fits_table(plan, options.plan_path, table_map)
+    scanned = scanned_serials(options.serials, station)
 
     with stop_signals_raise() as signals, emulator_for(options, station, table_map) as station:
         run_id = resume_state.header["run_id"] if resume_state else new_run_id()
@@ -240,8 +251,16 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                     header=header,
                     units=[{"slot": u.slot, "port": u.port} for u in station.units],
                 )
+            # The operator station follows (and can interrupt) the process running the run.
+            record("process", pid=os.getpid(), started=utc_now())
+            serial_guard = ScannedSerialGuard(scanned)
             observer = ObserverGroup(
-                build_observers(options, run_id, staging, _expected_measurements(plan, station))
+                [
+                    serial_guard,
+                    *build_observers(
+                        options, run_id, staging, _expected_measurements(plan, station)
+                    ),
+                ]
             )
             sessions = [
                 UnitSession(
@@ -274,12 +293,22 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 power_control=table_map.coils is not None,
                 started=started_wall,
             )
+            serial_guard.sequencer = sequencer
+            prompts = OperatorPrompts(
+                [*station.prompts, *plan.prompts],
+                facts,
+                answerer_for(options.answers, staging, options.operator),
+            )
             observer.run_started(state.report())
             if resume_state is not None:
                 _replay_measurements(state, observer)
                 sequencer.reestablish_all()
+            # Nothing has moved yet: the operator's hands first, then the scanned serials.
+            prompts.ask("before_first_move")
+            check_scanned_serials(sequencer, scanned)
             work(Bench(sequencer, station, plan, staging))
             sequencer.judge()
+            prompts.ask("end")
         except BaseException as exc:
             failure = exc
         finally:
@@ -382,6 +411,8 @@ def _resume_options(options: RunOptions, state: RunState) -> RunOptions:
         emulate=options.emulate or emulator is not None,
         profiles=options.profiles or [Path(p) for p in (emulator or {}).get("profiles", [])],
         units=(emulator or {}).get("units", options.units),
+        serials=options.serials or state.header.get("scanned_serials") or [],
+        operator=options.operator or state.header.get("operator"),
     )
 
 
