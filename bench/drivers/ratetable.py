@@ -203,7 +203,11 @@ class RateTable(Closing):
                 if status.fault or status.estop:
                     raise TableError(f"{self.url}: move failed: {status.describe_fault()}")
                 if status.in_position and status.move_count != start.move_count:
-                    return self._attitude_of(inputs)
+                    # Read the angles again: a map whose angles and status lie in separate
+                    # runs reads the angles first, so those of this poll may predate the
+                    # in-position status by the time between two requests (mid-move
+                    # under load). Read after it, they are the angles the table holds.
+                    return self.read_attitude()
                 if time.monotonic() > deadline:
                     raise TableError(
                         f"{self.url}: move to {self._describe(wanted)} not in position "

@@ -269,3 +269,25 @@ def test_table_lost_mid_run(table, default_map, serve, loop):
     assert str(caught.value).startswith(server.url) and "\n" not in str(caught.value)
     assert rate_table.stop() is False
     rate_table.close()
+
+
+def test_move_reads_the_angles_after_in_position(azimuth_only_map, serve, manual_clock, wall):
+    """The azimuth-only map reads its angles (200..203) and its status (210..213) in two
+    requests. Here the instrument clock jumps past the end of the move between them, as a
+    loaded machine may: the angles of that poll are mid-move, the status says in position.
+    The driver must return angles read after the in-position status, not those."""
+    sim = TableSimulator.from_map(manual_clock, azimuth_only_map)
+    server = serve(sim, azimuth_only_map)
+    with RateTable(server.url, azimuth_only_map, time_scale=1.0) as rate_table:
+        client = rate_table._client
+        read = client.read_input_registers
+
+        def lagging(address: int, **kwargs: object):
+            reply = read(address, **kwargs)
+            if address == 200:  # the angle run: the next request comes 10 s later
+                wall.t += 10.0
+            return reply
+
+        client.read_input_registers = lagging  # type: ignore[method-assign]
+        # The first poll's angles are those at GO (0 deg), its status that of 10 s later.
+        assert tuple(rate_table.move_to(90.0)) == pytest.approx((90.0, 0.0, 0.0), abs=1e-3)
