@@ -20,6 +20,7 @@
     [latitude_range]               # needed by the "latitude_range" step: expect PARAM_RANGE
     latitude_deg = 95.0
     [limits]                       # pass/fail limits; defaults are the unit's acceptance spec
+    [decision]                     # the acceptance rule and its sequential design (optional)
     [unit_spec]                    # nominal error sources behind each predicted error
 
 Angles are the table's commanded 3-2-1 Euler angles in degrees, times instrument seconds.
@@ -141,9 +142,43 @@ class Limits(StrictModel):
     roll_max_abs_deg: Positive = 0.05
     time_to_first_north_s: Positive = 180.0  # ICD A.5
     firmware_arithmetic_deg: Positive = 0.001
+    # Orientation results without VALID a unit may give (each retry's too): none by default,
+    # because a still orientation without a valid result is a defect of the unit.
+    invalid_results: int = Field(default=0, ge=0)
+    # The latitude a RESULT says the unit used, against the station's (ICD A.4: f32).
+    latitude_used_deg: Positive = 1e-4
     # Confidence of the chi-square upper bound on the RMS: a run whose RMS estimate passes but
     # whose bound does not is marginal.
     rms_confidence: float = Field(default=0.90, gt=0, lt=1)
+
+
+class DecisionSection(StrictModel):
+    """The `[decision]` section: the acceptance rule and, optionally, its sequential design
+    (bench.decision.sequential.SequentialDesign; docs/decision.md derives the defaults).
+
+    Without the section a plan gets the guarded rule and a fixed sample: a plan that does
+    not state its rule gets the one whose consumer's risk is bounded (ISO 14253-1's default,
+    conformance proven), never silently the one that passes half the units at the limit."""
+
+    rule: Literal["guarded", "simple"] = "guarded"
+    sequential: bool = False
+    good_rms_ratio: Positive = 0.5
+    bad_rms_ratio: Positive = 1.0
+    alpha: float = Field(default=0.01, gt=0, lt=0.5)  # producer's risk
+    beta: float = Field(default=0.05, gt=0, lt=0.5)  # consumer's risk
+    block_size: int = Field(default=4, ge=1, le=360)
+    min_orientations: int = Field(default=4, ge=1)
+    # The confidence of the bounds at the sequential looks; None: max(plan's, 1 - beta).
+    confidence: float | None = Field(default=None, gt=0, lt=1)
+    # How many times an orientation whose result is not VALID is measured again.
+    invalid_retries: int = Field(default=1, ge=0, le=10)
+
+    @field_validator("bad_rms_ratio")
+    @classmethod
+    def _bad_above_good(cls, bad: float, info: ValidationInfo) -> float:
+        if bad <= info.data.get("good_rms_ratio", 0.0):
+            raise PydanticCustomError("bad_not_above_good", "must be above good_rms_ratio")
+        return bad
 
 
 class UnitSpec(StrictModel):
@@ -201,6 +236,7 @@ class Plan(StrictModel):
     tilt_alarm: TiltAlarmStep | None = None
     latitude_range: LatitudeRangeStep | None = None
     limits: Limits = Limits()
+    decision: DecisionSection = DecisionSection()
     unit_spec: UnitSpec = UnitSpec()
     characterization: Characterization | None = None
     # Last, so that its validator sees every section it depends on.

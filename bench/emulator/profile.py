@@ -160,7 +160,10 @@ class FaultsSection(StrictModel):
     commands since its boot, in every boot. reboots: reboots at chosen points of chosen
     boots (`RebootFault`), e.g. `reboots = [{boot = 2, after_command = "MEASURE", nth = 2},
     {boot = 3, at_uptime_s = 100}]`. Line faults: each bit the unit sends is flipped with
-    tx_bit_error_rate, each byte it receives is lost with rx_drop_rate.
+    tx_bit_error_rate, each byte it receives is lost with rx_drop_rate. motion_at_results:
+    the result_ids (1: the unit's first result, the counter survives reboots) that the unit
+    flags MOTION without VALID although the table stood still, as a unit whose motion
+    detector is too sensitive does.
     """
 
     self_test_faults: list[str] = Field(default_factory=list)
@@ -169,6 +172,7 @@ class FaultsSection(StrictModel):
     cal_write_fails: bool = False
     tx_bit_error_rate: Probability = 0.0
     rx_drop_rate: Probability = 0.0
+    motion_at_results: list[Annotated[int, Field(ge=1)]] = Field(default_factory=list)
 
     @field_validator("self_test_faults")
     @classmethod

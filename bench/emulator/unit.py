@@ -713,6 +713,7 @@ class EmulatedUnit:
         assert m is not None
         positions = (m.positions[0], m.positions[1])
         moved = self._table.moving_during(m.started, m.window_b_start + m.sample_s)
+        moved = moved or m.result_id in self.profile.faults.motion_at_results
         latitude, _ = self._latitude()
         answer = physics.compute_answer(positions, latitude, *self._cal, moved, self.profile)
         flags = answer.flags | (ResultFlags.AUTO if m.auto else ResultFlags(0))

@@ -18,7 +18,7 @@ import jinja2
 from markupsafe import Markup
 
 from bench.report import printable_tree
-from bench.report.svg import BandPoint, band_scatter, histogram
+from bench.report.svg import BandPoint, band_scatter, decision_path, histogram
 
 TEMPLATE = "report.html.j2"
 
@@ -64,6 +64,10 @@ def unit_plots(unit: Mapping[str, Any]) -> dict[str, Markup]:
             predicted,
             title=f"Slot {slot}: azimuth errors",
             x_label="azimuth error [deg]",
+        ),
+        "decision": decision_path(
+            (unit.get("decision") or {}).get("path") or [],
+            title=f"Slot {slot}: sequential test after each block",
         ),
     }
 

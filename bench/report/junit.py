@@ -2,8 +2,9 @@
 
 One <testsuite> per unit (named by slot and serial), one <testcase> per check. Outcomes map
 onto what CI servers understand: fail is a <failure>, error an <error>, skipped <skipped/>;
-marginal passes (CI would otherwise block a unit the bench accepts) and says why in
-<system-out>. A run that ended early adds a suite "run" with one errored case, so an aborted
+marginal (within the limits, not proven within them: not accepted under the guarded rule,
+exit 1) is a <failure> of type "not proven", so CI never shows green for a unit the bench
+did not accept. A run that ended early adds a suite "run" with one errored case, so an aborted
 run can never look green. Only elements of the common JUnit schema (the one Jenkins and
 GitLab both read) are written; the counts are taken from the elements themselves.
 """
@@ -106,12 +107,15 @@ def _testcase(check: Mapping[str, Any], class_name: str) -> ET.Element:
         failure = ET.SubElement(case, "failure", {"message": failure_message(check)})
         failure.set("type", "fail")
         failure.text = detail or None
+    elif outcome == "marginal":
+        message = f"not proven: {detail}" if detail else "not proven within its limit"
+        failure = ET.SubElement(case, "failure", {"message": message, "type": "not proven"})
     elif outcome == "error":
         error = ET.SubElement(case, "error", {"message": detail or "check could not be judged"})
         error.set("type", "error")
     elif outcome == "skipped":
         ET.SubElement(case, "skipped", {"message": detail or "skipped"})
-    label = "marginal (accepted, not with confidence)" if outcome == "marginal" else outcome
+    label = "marginal (not proven within its limit)" if outcome == "marginal" else outcome
     summary = f"{label}: {_judged(check)}" if check.get("comparison") else label
     ET.SubElement(case, "system-out").text = f"{summary}. {detail}" if detail else summary
     return case

@@ -184,6 +184,55 @@ def histogram(
     return _markup(svg)
 
 
+PASS_COLOUR = "#2e7d32"
+
+
+def decision_path(path: Sequence[dict], *, title: str) -> Markup:
+    """The sequential test's path: the sum of squared errors after each block against the
+    number of orientations, between its pass line (below) and fail line (above)."""
+    svg = _svg(title)
+    looks = [look for look in path if look.get("orientations")]
+    lines = [look for look in looks if look.get("pass_below_deg2") is not None]
+    xs = [float(look["orientations"]) for look in looks]
+    ys = [float(look["sum_sq_deg2"]) for look in looks]
+    ys += [float(look[key]) for look in lines for key in ("pass_below_deg2", "fail_above_deg2")]
+    x_range = (0.0, max(xs, default=1.0) + 1.0)
+    axes = _Axes(x_range, _padded(min([0.0, *ys]), max([0.0, *ys])))
+    axes.draw(svg, "orientations", "sum of squared errors (deg²)", nice_ticks(*x_range))
+    for key, colour in (("fail_above_deg2", EXPECTED_COLOUR), ("pass_below_deg2", PASS_COLOUR)):
+        for left, right in itertools.pairwise(lines):
+            edge = _line(
+                axes.px(left["orientations"]),
+                axes.py(left[key]),
+                axes.px(right["orientations"]),
+                axes.py(right[key]),
+                colour,
+            )
+            _sub(svg, "line", {"class": key, **edge}).set("stroke-width", "2")
+        for look in lines[:1] if len(lines) == 1 else ():
+            mark = {"cx": _f(axes.px(look["orientations"])), "cy": _f(axes.py(look[key]))}
+            _sub(svg, "circle", {"class": key, "r": "3", "fill": colour, **mark})
+    dots = _sub(svg, "g", {"class": "points", "fill": POINT_COLOUR})
+    for look, x, y in zip(looks, xs, ys, strict=False):
+        circle = _sub(dots, "circle", {"class": "point", "r": "4"})
+        circle.set("cx", _f(axes.px(x)))
+        circle.set("cy", _f(axes.py(y)))
+        _sub(circle, "title").text = printable(
+            f"after {look['orientations']}: {look['decision']} ({look['reason']})"
+        )
+    if not looks:
+        _note(svg, "no look at the sequential test")
+    _legend(
+        svg,
+        [
+            ("circle", POINT_COLOUR, "after each block"),
+            ("line", EXPECTED_COLOUR, "fail above"),
+            ("line", PASS_COLOUR, "pass below"),
+        ],
+    )
+    return _markup(svg)
+
+
 def _bin_edges(values: Sequence[float], predicted: Sequence[tuple[float, float]]) -> list[float]:
     """sqrt(n) bins (5 to 25) spanning the values and 3 sigma of every prediction."""
     ends = list(values) + [m + k * s for m, s in predicted for k in (-3.0, 3.0)]

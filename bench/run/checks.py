@@ -139,6 +139,14 @@ def run_verdict(unit_verdicts: Sequence[str]) -> str:
     return max(unit_verdicts, key=lambda outcome: _SEVERITY[outcome])
 
 
-def exit_code(run_outcome: str) -> int:
-    """0 every unit passed (marginal included), 1 any failed, 3 the run could not finish."""
-    return {"pass": 0, "marginal": 0, "fail": 1, "error": 3}[run_outcome]
+def shown_verdict(outcome: str) -> str:
+    """A verdict as the operator reads it: `marginal` is "NOT PROVEN" (within the limits on
+    this sample, not proven within them at the plan's confidence)."""
+    return "NOT PROVEN" if outcome == "marginal" else outcome.upper()
+
+
+def exit_code(run_outcome: str, *, marginal_accepted: bool = False) -> int:
+    """0 every unit passed, 1 any failed or (unless `marginal_accepted`: a plan under the
+    simple rule) was not proven within its limits, 3 the run could not finish."""
+    marginal = 0 if marginal_accepted else 1
+    return {"pass": 0, "marginal": marginal, "fail": 1, "error": 3}[run_outcome]

@@ -9,7 +9,7 @@ from pathlib import Path
 from bench.drivers.northfinder import RECONNECT_WINDOW_S
 from bench.errors import BadInput
 from bench.recording import MODES
-from bench.run.checks import exit_code
+from bench.run.checks import exit_code, shown_verdict
 from bench.run.outputs import checks_table
 from bench.run.session import Bench, RunOptions, run_session
 from bench.run.signals import stop_signals_raise
@@ -126,8 +126,9 @@ def options_from(args: argparse.Namespace, plan: Path) -> RunOptions:
 
 def finish(report: dict, run_dir: Path) -> int:
     print(checks_table(report))
-    print(f"verdict {report['verdict'].upper()}  report {run_dir / 'report.json'}")
-    return exit_code(report["verdict"])
+    print(f"verdict {shown_verdict(report['verdict'])}  report {run_dir / 'report.json'}")
+    rule = (report["plan"].get("decision") or {}).get("rule", "guarded")
+    return exit_code(report["verdict"], marginal_accepted=rule == "simple")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from bench.errors import RunAborted
 from bench.report.schema import schema_problem
+from bench.run.checks import shown_verdict
 from bench.run.observer import Record, RunObserver
 
 if TYPE_CHECKING:
@@ -154,10 +155,28 @@ def check_lines(checks: Sequence[Mapping[str, Any]], *, detail: bool = False) ->
     return lines
 
 
+def decision_line(unit: Mapping[str, Any]) -> str:
+    """The rule, how the unit's accuracy was decided and, under the simple rule, its risk."""
+    decision = unit["decision"]
+    stopped = decision.get("stopped") or {}
+    how = "sequential" if decision["sequential"] else "fixed sample"
+    line = f"{decision['rule']} rule, {how}"
+    if stopped:
+        line += f", decided after {stopped['after']} orientations: {stopped['reason']}"
+    if decision["rule"] == "simple":
+        rms = next((c for c in unit["checks"] if c["name"] == "azimuth_rms_deg"), None)
+        if rms is not None:
+            line += f"; {rms['detail'].split(', ', 1)[-1]}"
+    return line
+
+
 def checks_table(report: Mapping[str, Any]) -> str:
     """The console's last words: every unit's checks, then its verdict."""
     lines: list[str] = []
     for unit in report["units"]:
-        lines.append(f"slot {unit['slot']}  {unit['serial']!r}  verdict {unit['verdict'].upper()}")
+        shown = shown_verdict(unit["verdict"])
+        lines.append(f"slot {unit['slot']}  {unit['serial']!r}  verdict {shown}")
         lines += check_lines(unit["checks"])
+        if unit.get("decision"):
+            lines.append(f"  decision: {decision_line(unit)}")
     return "\n".join(lines)

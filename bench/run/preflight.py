@@ -10,6 +10,7 @@ from pathlib import Path
 
 from bench.config.plan import Plan
 from bench.config.table_map import TableMap
+from bench.decision.blocks import balanced_blocks
 from bench.errors import BadInput
 
 TILT_AXES = ("pitch", "roll")
@@ -19,7 +20,15 @@ def check_plan_fits_table(plan: Plan, plan_path: Path, table_map: TableMap) -> N
     """BadInput naming the plan, the orientation and the value if a tilt is out of travel.
 
     Axes the table lacks are not checked: the run skips what needs them and says so.
+    A sequential plan's orientations (those the table reaches) must split into its blocks.
     """
+    if plan.decision.sequential and "orientations" in plan.steps:
+        tilts = all(table_map.has_axis(axis) for axis in TILT_AXES)
+        reachable = plan.orientation_list() if tilts else plan.level_only()
+        try:
+            balanced_blocks(reachable, plan.decision.block_size)
+        except ValueError as problem:
+            raise BadInput(f"{plan_path}: decision.block_size: {problem}") from None
     targets = [
         (f"orientation {index}", orientation)
         for index, orientation in enumerate(plan.orientation_list())

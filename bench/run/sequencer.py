@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import datetime as dt
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -19,6 +20,8 @@ from typing import Any, TypeVar, cast
 import numpy as np
 
 from bench import model
+from bench.config.table_map import short_way
+from bench.decision.sequential import PathEntry, SequentialDesign
 from bench.drivers.northfinder import (
     MeasurementOutcome,
     NorthFinder,
@@ -29,7 +32,7 @@ from bench.drivers.northfinder import (
 )
 from bench.drivers.ratetable import RateTable, TableError
 from bench.errors import RunAborted
-from bench.run import evaluate
+from bench.run import acceptance, evaluate
 from bench.run.checks import Check, verdict
 from bench.run.journal import JournaledState
 from bench.run.observer import RunObserver
@@ -47,6 +50,11 @@ MEASUREMENT_ATTEMPTS = 3
 POWER_OFF_PAUSE_S = 2.0
 # The tilt alarm needs a flag, not an azimuth: the shortest sample MEASURE takes is enough.
 TILT_ALARM_SAMPLE_S = 1.0
+# A table read back after a result this far (deg, any axis) from where it stood before moved
+# during the measurement: the truth is unknown, the orientation is measured again.
+TABLE_STILL_DEG = 0.001
+# Passes at one orientation whose table moved before the run gives up on the table.
+TABLE_MOVED_ATTEMPTS = 3
 
 
 def utc_now() -> str:
@@ -111,6 +119,8 @@ class Sequencer:
         # Checks a command judges beside the plan's own, per slot (characterize's noise
         # limits): they count in the unit's verdict like any other.
         self.added_checks: dict[int, list[Check]] = {}
+        # The table is read back from the units' threads after each result.
+        self._table_lock = threading.Lock()
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -267,20 +277,122 @@ class Sequencer:
             self.each_unit(probe, pending)
 
     def step_orientations(self) -> None:
+        """The orientations block by block (balanced blocks under a sequential plan), a look
+        at every undecided unit after each; the batch ends once every unit is decided."""
         orientations = self.orientations()
         if not self._table_can_tilt():
             for o in orientations:
                 if o.tilted:
                     self.skip(f"orientation {o.index} {o.as_dict()}", "the table has no tilt axes")
             orientations = [o for o in orientations if not o.tilted]
-        for orientation in travel_order(orientations, self.table_attitude()):
-            for repeat in range(self.plan.repeats):
-                key = ("orientation", orientation.index, repeat)
-                pending = [s for s in self.active() if key not in self.unit(s.slot).measured_keys()]
-                if pending:
-                    self.measure_all(
-                        pending, "orientation", orientation, repeat, self.plan.sample_s
+        blocks = acceptance.blocks_of(self.plan, orientations)
+        design = acceptance.design_for(self.plan, len(orientations))
+        for number in range(len(blocks)):
+            for orientation in travel_order(blocks[number], self.table_attitude()):
+                for repeat in range(self.plan.repeats):
+                    self.measure_orientation(orientation, repeat)
+            self.look(design, blocks[: number + 1], last=number == len(blocks) - 1)
+            if all(acceptance.decided(self.unit(s.slot).decision) for s in self.active()):
+                break
+
+    def measure_orientation(self, orientation: Orientation, repeat: int) -> None:
+        """Every unit that still needs a result here, until each has a valid one or its
+        retries are spent; a pass whose table moved is repeated for every unit in it."""
+        forced: list[UnitSession] = []
+        moved_passes = 0
+        while True:
+            pending = [
+                s for s in self.active() if s in forced or self._needs(s, orientation, repeat)
+            ]
+            if not pending:
+                return
+            records = self.measure_all(
+                pending, "orientation", orientation, repeat, self.plan.sample_s
+            )
+            forced = []
+            if any(acceptance.table_moved(record) for record in records):
+                moved_passes += 1
+                if moved_passes == TABLE_MOVED_ATTEMPTS:
+                    raise RunAborted(
+                        f"{self.table.url}: the table moved during {moved_passes} measurements "
+                        f"in a row at orientation {orientation.index} {orientation.as_dict()}"
                     )
+                self.timeline(f"table moved during orientation {orientation.index}: repeated")
+                forced = pending
+
+    def _needs(self, session: UnitSession, orientation: Orientation, repeat: int) -> bool:
+        unit = self.unit(session.slot)
+        done = acceptance.at_orientation(unit.measurements, orientation.index, repeat)
+        if acceptance.decided(unit.decision):
+            return not done  # a decided unit's results are extra: no retries for them
+        still = [m for m in done if not acceptance.table_moved(m)]
+        if any(acceptance.is_valid(m) for m in still):
+            return False
+        return len(still) <= self.plan.decision.invalid_retries
+
+    def look(
+        self, design: SequentialDesign, blocks: Sequence[Sequence[Orientation]], last: bool
+    ) -> None:
+        """Each undecided unit's decision after the blocks measured so far, recomputed from
+        its measurements look by look (a resumed run walks the same path)."""
+        for session in self.active():
+            unit = self.unit(session.slot)
+            if acceptance.decided(unit.decision):
+                continue
+            path, stopped = self._path(unit, design, blocks, last)
+            record = acceptance.decision_record(self.plan, design, path, stopped)
+            self.record("unit", slot=session.slot, fields={"decision": record})
+            if stopped is not None:
+                self.timeline(
+                    f"decided {stopped['decision']} after {stopped['after']} orientations: "
+                    f"{stopped['reason']}",
+                    session.slot,
+                )
+
+    def _path(
+        self,
+        unit: UnitState,
+        design: SequentialDesign,
+        blocks: Sequence[Sequence[Orientation]],
+        last: bool,
+    ) -> tuple[list[PathEntry], dict[str, Any] | None]:
+        path: list[PathEntry] = []
+        indices: set[int] = set()
+        for number, block in enumerate(blocks):
+            indices |= {o.index for o in block}
+            final = last and number == len(blocks) - 1
+            if not (self.plan.decision.sequential or final):
+                continue  # a fixed plan decides once, at its end
+            errors = acceptance.errors_of(unit.measurements, indices)
+            invalid = [
+                m
+                for m in acceptance.invalid_results(unit.measurements)
+                if m["orientation_index"] in indices
+            ]
+            refused = len(invalid) > self.plan.limits.invalid_results
+            if not errors:
+                if refused or final:
+                    return path, {"after": 0, "reason": "invalid_results", "decision": "fail"}
+                continue
+            if not self.plan.decision.sequential:
+                outcome = acceptance.rule_result(
+                    self.plan, errors, acceptance.accuracy_limits(self.plan)
+                ).outcome
+                reason = "invalid_results" if refused else "fixed_sample"
+                return path, {"after": len(errors), "reason": reason, "decision": outcome}
+            entry = acceptance.look(self.plan, design, errors, final)
+            if refused and entry.decision != "fail":
+                entry = PathEntry(
+                    **{**entry.as_dict(), "decision": "fail", "reason": "invalid_results"}
+                )
+            path.append(entry)
+            if entry.decision != "continue":
+                return path, {
+                    "after": entry.orientations,
+                    "reason": entry.reason,
+                    "decision": entry.decision,
+                }
+        return path, None
 
     def step_motion(self) -> None:
         motion = self.plan.motion
@@ -361,12 +473,13 @@ class Sequencer:
         orientation: Orientation,
         repeat: int,
         sample_s: float,
-    ) -> None:
-        """Move, settle, and measure with every unit at once; all are stored before returning."""
+    ) -> list[dict[str, Any]]:
+        """Move, settle, and measure with every unit at once; all are stored before returning
+        (their records are returned)."""
         table = self.move(orientation)
         self.settle()
         still_since = time.monotonic()  # the table stands here until every unit has measured
-        self.each_unit(
+        return self.each_unit(
             lambda s: self.measure(
                 s, step, orientation, repeat, sample_s, table, still_since=still_since
             ),
@@ -383,8 +496,10 @@ class Sequencer:
         table: dict[str, float],
         *,
         still_since: float | None = None,
-    ) -> None:
-        """One measurement of one unit, stored before returning. After a reboot it is
+    ) -> dict[str, Any]:
+        """One measurement of one unit, stored (and returned) before returning. With the
+        table still (`still_since`) the table is read back after the result: a table that
+        moved meanwhile is flagged `table_moved`. After a reboot it is
         repeated, or the unit's automatic measurement stands for it (see `reestablish`);
         `still_since`: host monotonic time since which the table stands still at `table`,
         None while it moves."""
@@ -399,6 +514,11 @@ class Sequencer:
         record = self.evaluate(
             session, step, orientation, repeat, started, table, outcome, attempts
         )
+        if still_since is not None:
+            with self._table_lock:
+                after = self.table_attitude()
+            record["table_after"] = after
+            record["table_moved"] = table_moved(table, after)
         self.record("measurement", slot=slot, record=record)
         if outcome.calibration != self.unit(slot).calibration:
             self.record("unit", slot=slot, fields={"calibration": outcome.calibration})
@@ -406,6 +526,7 @@ class Sequencer:
         for position, samples in enumerate(outcome.samples):
             if samples:
                 self.observer.samples(slot, outcome.result["result_id"], position, samples)
+        return record
 
     def through_lost_operations(
         self,
@@ -552,18 +673,27 @@ class Sequencer:
             "raw": with_sample_spread(outcome.raw, outcome.samples),
             "calibration": outcome.calibration,
             "attempts": attempts,
+            **(self._orientation_marks(unit, orientation, repeat) if step == "orientation" else {}),
         }
+
+    @staticmethod
+    def _orientation_marks(unit: UnitState, orientation: Orientation, repeat: int) -> dict:
+        """`retry`: earlier results of this unit here; `extra`: taken after its decision."""
+        earlier = acceptance.at_orientation(unit.measurements, orientation.index, repeat)
+        return {"retry": len(earlier), "extra": acceptance.decided(unit.decision)}
 
     # ------------------------------------------------------------------ verdict
 
     def judge(self, ended_early: str | None = None) -> None:
         """Checks, statistics and verdict of every unit, recorded like any other fact."""
-        limits = self.plan.limits
+        plan = self.plan
         skipped = {item["what"]: item["reason"] for item in self.state.skipped}
         for session in self.sessions:
             unit = self.unit(session.slot)
-            statistics = unit_statistics(unit, limits.rms_confidence)
-            checks = unit_checks(unit, statistics, limits, self.plan.steps, skipped, ended_early)
+            statistics = unit_statistics(unit, plan.limits.rms_confidence)
+            checks = unit_checks(
+                unit, statistics, plan, self.latitude_deg, plan.steps, skipped, ended_early
+            )
             checks += self.added_checks.get(session.slot, [])
             fields = {
                 "checks": [check.as_dict() for check in checks],
@@ -577,6 +707,16 @@ class Sequencer:
     def close(self) -> None:
         """Wait for the units' threads; close their drivers first if one may still be busy."""
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def table_moved(before: Mapping[str, float], after: Mapping[str, float]) -> bool:
+    """True if any axis read back more than TABLE_STILL_DEG from where it stood."""
+    gaps = [
+        abs(short_way(before["azimuth_deg"], after["azimuth_deg"])),
+        abs(after["pitch_deg"] - before["pitch_deg"]),
+        abs(after["roll_deg"] - before["roll_deg"]),
+    ]
+    return max(gaps) > TABLE_STILL_DEG
 
 
 def with_sample_spread(

@@ -145,6 +145,7 @@ def _report_header(
             "path": str(options.plan_path),
             "sha256": plan.sha256,
             "limits": plan.limits.model_dump(),
+            "decision": plan.decision.model_dump(),
             "steps": list(plan.steps),
             "sample_s": plan.sample_s,
             "repeats": plan.repeats,

@@ -33,6 +33,8 @@ class UnitState:
     events: list[dict[str, Any]] = field(default_factory=list)
     checks: list[dict[str, Any]] = field(default_factory=list)
     statistics: dict[str, Any] = field(default_factory=dict)
+    # The acceptance decision: rule, design, the sequential path and why it stopped.
+    decision: dict[str, Any] | None = None
     verdict: str = "incomplete"
     link: dict[str, Any] = field(default_factory=dict)
 
@@ -57,6 +59,7 @@ class UnitState:
             "calibration": self.calibration,
             "measurements": self.measurements,
             "statistics": self.statistics,
+            "decision": self.decision,
             "checks": self.checks,
             "events": self.events,
             "link": self.link,

@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from bench.decision.rules import RuleResult
+from bench.run import acceptance
 from bench.run import checks as c
 from bench.run.evaluate import ANGLE_KEYS
 from bench.run.state import UnitState
@@ -23,6 +25,8 @@ MEASURING_CHECKS = (
     ("orientations", "pitch_max_abs_deg"),
     ("orientations", "roll_max_abs_deg"),
     ("orientations", "firmware_arithmetic_deg"),
+    ("orientations", "valid_results"),
+    ("orientations", "latitude_used_deg"),
     ("motion", "motion_detected"),
     ("tilt_alarm", "tilt_alarm"),
 )
@@ -36,12 +40,9 @@ Missing = Callable[[str, str], c.Check]
 
 
 def accuracy_errors(measurements: Sequence[Mapping[str, Any]], key: str) -> list[float]:
-    """The errors of the orientation measurements that gave a valid answer."""
-    return [
-        m["error"][key]
-        for m in measurements
-        if m["step"] == "orientation" and m["error"][key] is not None
-    ]
+    """The errors of the measurements the decision judges (`acceptance.judged`): azimuth,
+    pitch and roll from the same valid results."""
+    return [m["error"][key] for m in acceptance.judged(measurements)]
 
 
 def unit_statistics(unit: UnitState, confidence: float) -> dict[str, dict[str, float]]:
@@ -74,31 +75,104 @@ def _time_to_first_north(unit: UnitState, limits: Any, missing: Missing) -> c.Ch
     return missing(name, reason)
 
 
+# Why a sequential look failed a check whose estimate alone is within its limit.
+_SEQUENTIAL_FAILS = {
+    "rms_bad": ("azimuth_rms_deg", "sum of squares at or beyond the SPRT's fail boundary"),
+    "mean_bad": ("azimuth_mean_deg", "|mean| proven beyond its limit"),
+}
+
+
+def _rule_detail(result: RuleResult, name: str, bound: float | None, confidence: float) -> str:
+    if result.rule == "guarded":
+        shown = f", {confidence:.0%} upper bound {bound:.4f} deg" if bound is not None else ""
+        return f"n={result.n}, guarded{shown}"
+    risk = result.consumer_risk or 0.0
+    at = result.consumer_risk_at_rms_deg or 0.0
+    return f"n={result.n}, simple: consumer's risk {risk:.1%} at true RMS {at:g} deg"
+
+
+def azimuth_checks(plan: Any, unit: UnitState) -> list[c.Check]:
+    """The three azimuth accuracy checks from the plan's rule (bench.decision.rules) on the
+    judged errors; under a sequential plan at the confidence of its looks, and a look that
+    failed the unit on its sum of squares or its mean fails that check."""
+    limits = acceptance.accuracy_limits(plan)
+    errors = acceptance.errors_of(unit.measurements)
+    stopped = (unit.decision or {}).get("stopped") or {}
+    if plan.decision.sequential:
+        design = acceptance.design_for(plan, unit.decision["design"]["full_orientations"])
+        limits = design.rule_limits(limits)
+    result = acceptance.rule_result(plan, errors, limits)
+    failed = _SEQUENTIAL_FAILS.get(stopped.get("reason", ""))
+    checks = []
+    for decision in result.checks:
+        outcome, detail = (
+            decision.outcome,
+            _rule_detail(result, decision.name, decision.bound, limits.confidence),
+        )
+        if failed is not None and failed[0] == decision.name:
+            outcome = "fail"
+            detail = f"{detail}; sequential test after {stopped['after']}: {failed[1]}"
+        mean = decision.name == "azimuth_mean_deg"
+        checks.append(
+            c.Check(
+                decision.name,
+                decision.estimate,
+                decision.limit,
+                "abs<=" if mean else "<=",
+                "deg",
+                outcome,  # type: ignore[arg-type]
+                detail,
+            )
+        )
+    return sorted(checks, key=lambda check: ACCURACY_CHECKS.index(check.name))
+
+
+def _valid_results(unit: UnitState, limits: Any) -> c.Check:
+    invalid = acceptance.invalid_results(unit.measurements)
+    named = "; ".join(
+        f"orientation {m['orientation_index']}: {', '.join(m['measured']['flags']) or 'no flag'}"
+        for m in invalid
+    )
+    return c.check_limit(
+        "valid_results",
+        len(invalid),
+        limits.invalid_results,
+        "results",
+        detail=f"without VALID at a still orientation: {named}" if invalid else "",
+    )
+
+
+def _latitude_used(unit: UnitState, latitude_deg: float, limits: Any) -> c.Check:
+    used = [m["measured"]["latitude_deg"] for m in acceptance.judged(unit.measurements)]
+    gap = max(abs(value - latitude_deg) for value in used)
+    return c.check_limit(
+        "latitude_used_deg",
+        gap,
+        limits.latitude_used_deg,
+        "deg",
+        detail=f"RESULT latitude against the station's {latitude_deg:g} deg",
+    )
+
+
 def _accuracy(
-    unit: UnitState, statistics: Mapping[str, Mapping[str, Any]], limits: Any, missing: Missing
+    unit: UnitState,
+    statistics: Mapping[str, Mapping[str, Any]],
+    plan: Any,
+    latitude_deg: float,
+    missing: Missing,
 ) -> list[c.Check]:
+    limits = plan.limits
     azimuth, pitch, roll = (statistics[k] for k in ANGLE_KEYS)
     if azimuth["n"] == 0:
-        return [missing(name, "no valid orientation measurement") for name in ACCURACY_CHECKS]
+        checks = [missing(name, "no valid orientation measurement") for name in ACCURACY_CHECKS]
+        return [_valid_results(unit, limits) if ch.name == "valid_results" else ch for ch in checks]
     firmware = [
         m["error"]["firmware_arithmetic_deg"]
         for m in unit.measurements
         if m["error"]["firmware_arithmetic_deg"] is not None
     ]
     return [
-        c.check_limit(
-            "azimuth_rms_deg",
-            azimuth["rms"],
-            limits.azimuth_rms_deg,
-            "deg",
-            upper_bound=azimuth["rms_upper_bound"],
-            detail=f"n={azimuth['n']}, {limits.rms_confidence:.0%} upper bound "
-            f"{azimuth['rms_upper_bound']:.4f} deg",
-        ),
-        c.check_limit("azimuth_max_abs_deg", azimuth["max_abs"], limits.azimuth_max_abs_deg, "deg"),
-        c.check_limit(
-            "azimuth_mean_deg", azimuth["mean"], limits.azimuth_mean_deg, "deg", absolute=True
-        ),
+        *azimuth_checks(plan, unit),
         c.check_limit("pitch_max_abs_deg", pitch["max_abs"], limits.pitch_max_abs_deg, "deg"),
         c.check_limit("roll_max_abs_deg", roll["max_abs"], limits.roll_max_abs_deg, "deg"),
         c.check_limit(
@@ -108,6 +182,8 @@ def _accuracy(
             "deg",
             detail="unit's answer against ICD part C recomputed from its RAW",
         ),
+        _valid_results(unit, limits),
+        _latitude_used(unit, latitude_deg, limits),
     ]
 
 
@@ -144,7 +220,8 @@ def _latitude_range(unit: UnitState, steps: set[str], missing: Missing) -> c.Che
 def unit_checks(
     unit: UnitState,
     statistics: Mapping[str, Mapping[str, Any]],
-    limits: Any,
+    plan: Any,
+    latitude_deg: float,
     steps: Sequence[str],
     skipped: Mapping[str, str],
     ended_early: str | None = None,
@@ -166,9 +243,9 @@ def unit_checks(
         checks += [c.skipped(name, reason) for _, name in MEASURING_CHECKS]
     else:
         if "power_on" in step_set:
-            checks.append(_time_to_first_north(unit, limits, missing))
+            checks.append(_time_to_first_north(unit, plan.limits, missing))
         if "orientations" in step_set:
-            checks += _accuracy(unit, statistics, limits, missing)
+            checks += _accuracy(unit, statistics, plan, latitude_deg, missing)
         checks += [_flag_check(name, unit, step_set, skipped, missing) for name in FLAG_CHECKS]
     checks.append(_latitude_range(unit, step_set, missing))
     return checks

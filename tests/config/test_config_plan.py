@@ -69,7 +69,7 @@ def test_acceptance_limits_are_the_specification() -> None:
     assert (limits.azimuth_rms_deg, limits.azimuth_max_abs_deg, limits.azimuth_mean_deg) == (
         0.1,
         0.3,
-        0.1,
+        0.05,  # its own limit (issue 13): |mean| <= RMS, so the RMS's limit never binds it
     )
     assert (limits.pitch_max_abs_deg, limits.roll_max_abs_deg) == (0.05, 0.05)
     assert (limits.firmware_arithmetic_deg, limits.rms_confidence) == (0.001, 0.90)
@@ -79,7 +79,9 @@ def test_plans_without_limits_get_the_acceptance_specification() -> None:
     acceptance = load_plan(PLANS / "acceptance.toml")
     quick = load_plan(PLANS / "quick.toml")
     assert "limits" not in fixture_data("quick.toml")
-    assert quick.limits == acceptance.limits
+    # The same, but for the mean: the default keeps what a plan without limits always meant,
+    # the shipped plan tightens it.
+    assert quick.limits == acceptance.limits.model_copy(update={"azimuth_mean_deg": 0.1})
     assert quick.unit_spec == acceptance.unit_spec
 
 
@@ -231,6 +233,11 @@ def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
         ("limits.rms_confidence", 0.0),
         ("limits.azimuth_p95_deg", 0.2),
         ("unit_spec.arw_dpsh", -0.001),
+        ("decision.rule", "lenient"),
+        ("decision.alpha", 0.0),
+        ("decision.bad_rms_ratio", 0.4),
+        ("decision.invalid_retries", -1),
+        ("limits.invalid_results", -1),
         ("unit_spec.residual_drift_dph", 0.01),
         ("priority", "high"),
     ],
@@ -325,3 +332,18 @@ def test_malformed_toml_is_bad_input(tmp_path: Path) -> None:
 def test_plan_validated_without_a_file_has_no_hash() -> None:
     plan = Plan.model_validate(fixture_data("quick.toml"))
     assert plan.sha256 == ""
+
+
+def test_decision_section_is_optional_and_the_shipped_plan_is_sequential_guarded() -> None:
+    quick = load_plan(PLANS / "quick.toml")
+    assert "decision" not in fixture_data("quick.toml")
+    assert (quick.decision.rule, quick.decision.sequential) == ("guarded", False)
+    shipped = load_plan(PLANS / "acceptance.toml").decision
+    assert (shipped.rule, shipped.sequential, shipped.block_size) == ("guarded", True, 4)
+    assert (shipped.alpha, shipped.beta, shipped.good_rms_ratio, shipped.bad_rms_ratio) == (
+        0.01,
+        0.05,
+        0.5,
+        1.0,
+    )
+    assert shipped.invalid_retries == 1

@@ -8,7 +8,7 @@ and numbers against that, over real ptys and a real Modbus TCP server.
 from __future__ import annotations
 
 import pytest
-from e2e_helpers import STATIONS, UNITS, check
+from e2e_helpers import PLANS, STATIONS, UNITS, check
 
 pytestmark = pytest.mark.e2e
 
@@ -31,9 +31,31 @@ def test_good_unit_passes_with_every_check(bench_run):
         "motion_detected",
         "tilt_alarm",
         "latitude_range",
+        "valid_results",
+        "latitude_used_deg",
     } <= names
+    # The shipped plan is sequential: a good unit (0.035 deg against a 0.1 deg limit) is
+    # proven good before the plan's 20 orientations, and the report shows how.
+    decision = unit["decision"]
+    assert decision["rule"] == "guarded" and decision["sequential"]
+    assert decision["stopped"]["decision"] == "pass"
+    assert decision["stopped"]["reason"] == "rms_good"
     orientations = [m for m in unit["measurements"] if m["step"] == "orientation"]
-    assert len(orientations) >= 12
+    assert 8 <= len(orientations) == decision["stopped"]["after"] < 20
+    looks = decision["path"]
+    assert [look["orientations"] for look in looks] == list(range(4, len(orientations) + 1, 4))
+    assert [look["decision"] for look in looks] == ["continue"] * (len(looks) - 1) + ["pass"]
+    last = looks[-1]
+    assert last["sum_sq_deg2"] <= last["pass_below_deg2"]
+    assert sum(m["error"]["azimuth_deg"] ** 2 for m in orientations) == pytest.approx(
+        last["sum_sq_deg2"]
+    )
+    # The HTML shows the path: a table row and a plotted point per look.
+    html = (run_dir / "report.html").read_text()
+    path_table = html.split('<table class="decision-path">')[1].split("</table>")[0]
+    assert path_table.count("<tr>") == len(looks) + 1  # and the header
+    plot = html.split("sequential test after each block")[1].split("</svg>")[0]
+    assert plot.count('class="point"') == len(looks)
     for m in orientations:
         # Each azimuth error lies within 5 predicted sigmas of the predicted mean: the
         # prediction comes from the model and the plan's unit spec, not from the unit's answer.
@@ -90,9 +112,24 @@ def test_four_units_on_one_table_each_get_their_own_verdict(bench_run):
         assert max(s for s, _ in w) < min(f for _, f in w), key
 
 
-def test_station_without_tilt_axes_runs_the_level_part_and_says_what_it_skipped(bench_run):
+def test_station_without_tilt_axes_runs_the_level_part_and_says_what_it_skipped(
+    bench_run, tmp_path
+):
+    # Eight level results at latitude 45 cannot prove the spec's 0.1 deg (a good unit's RMS
+    # bound is then about 1.7 x 0.06 deg): limits a good unit meets with certainty there.
+    acceptance = (PLANS / "acceptance.toml").read_text()
+    plan = tmp_path / "level.toml"
+    plan.write_text(
+        acceptance.replace("azimuth_rms_deg = 0.1", "azimuth_rms_deg = 0.4")
+        .replace("azimuth_mean_deg = 0.05", "azimuth_mean_deg = 0.4  #")
+        .replace("azimuth_max_abs_deg = 0.3", "azimuth_max_abs_deg = 0.4")
+    )
     code, report, _ = bench_run(
-        "--station", str(STATIONS / "level-only.toml"), "--profile", str(UNITS / "good.toml")
+        "--station",
+        str(STATIONS / "level-only.toml"),
+        "--profile",
+        str(UNITS / "good.toml"),
+        plan=str(plan),
     )
     unit = report["units"][0]
     measured = [m for m in unit["measurements"] if m["step"] == "orientation"]

@@ -40,12 +40,15 @@ HEADINGS = ({"azimuth_deg": 0}, {"azimuth_deg": 120}, {"azimuth_deg": 240})
 # The limits of these plans, so that a good unit passes them. Its azimuth 1-sigma is about
 # 0.05 deg at 20 s per position (0.036 at 50 s), and over three to six orientations the RMS's
 # 90 % upper bound is 2.3 to 1.6 times the RMS, so the spec's 0.1 deg makes a good unit
-# `marginal` in about half the runs. With these a good unit is marginal or fails with a
-# probability below 1e-6 even at 0.055 deg and 3 orientations (the RMS then has to exceed
-# 0.18 deg; the mean's 0.2 is 6 sigma of a mean of 3, the largest error's 0.4 is 7 sigma),
-# while a result given to another orientation, or computed without the unit's calibration
-# (mu + eta/2 = -0.29 deg for the good unit), still fails.
-LIMITS = {"azimuth_rms_deg": 0.4, "azimuth_mean_deg": 0.2, "azimuth_max_abs_deg": 0.4}
+# `marginal` (not proven, exit 1 under the guarded rule) in about half the runs. With these
+# a good unit is marginal or fails with a probability below 1e-6 even at 0.055 deg and 3
+# orientations: the RMS then has to exceed 0.18 deg; the mean's guarded bound is |mean| +
+# 1.09 s over 3 results, and |mean| (5 sigma of a mean of 3: 0.16) plus 1.09 times the
+# sample deviation's 1e-6 quantile (3.7 sigma: 0.20) stays within 0.4; the largest error's
+# 0.4 is 7 sigma. A result given to another orientation, or computed without the unit's
+# calibration (mu + eta/2 = -0.29 deg for the good unit: an RMS bound of 0.66), is still not
+# accepted.
+LIMITS = {"azimuth_rms_deg": 0.4, "azimuth_mean_deg": 0.4, "azimuth_max_abs_deg": 0.4}
 
 
 def toml_value(value: Any) -> str:

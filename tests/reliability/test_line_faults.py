@@ -188,10 +188,16 @@ def test_a_long_slow_cable_is_waited_for(tmp_path):
     so this run's result ids (and with them the noise drawn) are one ahead of a clean run's.
     """
     steps = ["power_on", "orientations"]
-    # One orientation: the RMS's 90 % upper bound is 8 times its one error (chi-square with
-    # one degree of freedom), so the RMS limit is 8 times that of the longer plans.
-    limits = {**LIMITS, "azimuth_rms_deg": 8 * LIMITS["azimuth_rms_deg"]}
-    plan = write_plan(tmp_path / "one.toml", [{"azimuth_deg": 0}], steps=steps, limits=limits)
+    # Two orientations (one cannot prove a mean: it shows no spread). The RMS's 90 % upper
+    # bound is then 3.1 times the RMS and the mean's |mean| + 2.2 s, so the RMS and mean
+    # limits are 8 times those of the longer plans (a good unit meets them with certainty).
+    limits = {
+        **LIMITS,
+        "azimuth_rms_deg": 8 * LIMITS["azimuth_rms_deg"],
+        "azimuth_mean_deg": 8 * LIMITS["azimuth_mean_deg"],
+    }
+    two = [{"azimuth_deg": 0}, {"azimuth_deg": 180}]
+    plan = write_plan(tmp_path / "two.toml", two, steps=steps, limits=limits)
     late = LineFaults(delay_s=0.25, jitter_s=0.1)
     code, report, run_dir, _ = run_bench(
         tmp_path, plan, write_profile(tmp_path / "unit.toml"), late, late
@@ -200,8 +206,9 @@ def test_a_long_slow_cable_is_waited_for(tmp_path):
     results_ids = (MsgId.RESULT, MsgId.GET_RESULT)  # the event, or the reply that fetched it
     received = [decode_message(f) for _, d, f in frames if d == "rx" and f.msg_id in results_ids]
     unit_sent = {result.result_id: result.azimuth_deg for result in received}
-    [(orientation, result_id, azimuth)] = results(report)
-    assert orientation == 0 and azimuth == unit_sent[result_id]
+    measured = results(report)
+    assert [orientation for orientation, _, _ in measured] == [0, 1]
+    assert all(azimuth == unit_sent[result_id] for _, result_id, azimuth in measured)
     assert_good_unit_passed(code, report)
     link = report["units"][0]["link"]
     assert decoder_failures(report) == 0

@@ -43,7 +43,7 @@ def _outcomes(unit) -> dict[str, int]:
     outcomes = [c["outcome"] for c in unit["checks"]]
     return {
         "tests": len(outcomes),
-        "failures": outcomes.count("fail"),
+        "failures": outcomes.count("fail") + outcomes.count("marginal"),
         "errors": outcomes.count("error"),
         "skipped": outcomes.count("skipped"),
     }
@@ -72,6 +72,7 @@ def test_each_check_is_a_testcase_with_its_outcome(run, tmp_path):
             assert float(case.get("time")) >= 0
             kinds = {child.tag for child in case} - {"system-out"}
             expected = {"fail": {"failure"}, "error": {"error"}, "skipped": {"skipped"}}
+            expected["marginal"] = {"failure"}  # not proven is not accepted
             assert kinds == expected.get(check["outcome"], set())
             if check["outcome"] == "fail":
                 message = case.find("failure").get("message")
@@ -79,6 +80,7 @@ def test_each_check_is_a_testcase_with_its_outcome(run, tmp_path):
                 assert case.find("failure").get("type") == "fail"
             if check["outcome"] == "marginal":
                 assert "marginal" in case.find("system-out").text
+                assert case.find("failure").get("type") == "not proven"
 
 
 def test_layout_is_the_common_junit_schema(run, tmp_path):

@@ -1,0 +1,78 @@
+"""Which of a unit's measurements the decision judges, and the look after the last block:
+against hand-built measurement records (the shapes the sequencer journals)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bench.config.plan import load_plan
+from bench.decision.rules import guarded
+from bench.decision.sequential import decide
+from bench.run import acceptance
+from bench.run.sequencer import table_moved
+
+PLANS = Path(__file__).resolve().parents[2] / "fixtures" / "plans"
+
+
+def record(index: int, error: float | None, flags: list[str], **marks: object) -> dict:
+    return {
+        "step": "orientation",
+        "orientation_index": index,
+        "repeat": 0,
+        "measured": {"flags": flags},
+        "error": {"azimuth_deg": error},
+        **marks,
+    }
+
+
+def test_judged_takes_the_latest_valid_still_result_per_orientation() -> None:
+    measurements = [
+        record(0, None, ["MOTION"], retry=0),
+        record(0, 0.02, ["VALID"], retry=1),
+        record(1, 0.50, ["VALID"], table_moved=True),
+        record(1, 0.01, ["VALID"]),
+        record(2, 0.03, ["VALID"], extra=True),
+    ]
+    assert acceptance.errors_of(measurements) == [0.02, 0.01]
+    assert acceptance.errors_of(measurements, {1}) == [0.01]
+    # The MOTION at a still table counts; a moved table's result and an extra one do not.
+    assert acceptance.invalid_results(measurements) == [measurements[0]]
+
+
+def test_a_series_cut_short_by_invalid_results_gets_the_fixed_sample_rule_at_the_end() -> None:
+    plan = load_plan(PLANS / "acceptance.toml")
+    design = acceptance.design_for(plan, 20)
+    # 19 of 20 results of RMS 0.07 deg: between the SPRT's lines at 19 (S = 0.093 deg^2,
+    # pass below 0.068, fail above 0.118), so only the fixed-sample rule can decide.
+    errors = [0.07, -0.07] * 9 + [0.07]
+    assert decide(errors, design, acceptance.accuracy_limits(plan)).decision == (
+        "continue"
+    )
+    entry = acceptance.look(plan, design, errors, last_block=True)
+    limits = design.rule_limits(acceptance.accuracy_limits(plan))
+    assert (entry.reason, entry.decision) == ("truncation", guarded(errors, limits).outcome)
+    assert entry.decision == "pass"  # bound 1.37 x 0.07 = 0.096 deg, the mean's 0.032
+
+
+def test_the_shipped_plan_splits_into_five_balanced_blocks() -> None:
+    plan = load_plan(PLANS / "acceptance.toml")
+    blocks = acceptance.blocks_of(plan, plan.orientation_list())
+    assert [len(block) for block in blocks] == [4] * 5
+    assert sorted(o.azimuth_deg for o in blocks[0]) == [0, 90, 180, 270]
+
+
+@pytest.mark.parametrize(
+    ("after", "moved"),
+    [
+        ({"azimuth_deg": 90.0009, "pitch_deg": 0.0, "roll_deg": 0.0}, False),
+        ({"azimuth_deg": 90.0011, "pitch_deg": 0.0, "roll_deg": 0.0}, True),
+        ({"azimuth_deg": 90.0, "pitch_deg": 0.002, "roll_deg": 0.0}, True),
+    ],
+)
+def test_a_table_that_moved_more_than_a_thousandth_of_a_degree_is_flagged(after, moved) -> None:
+    before = {"azimuth_deg": 90.0, "pitch_deg": 0.0, "roll_deg": 0.0}
+    assert table_moved(before, after) is moved
+    wrapped = {"azimuth_deg": 359.9995, "pitch_deg": 0.0, "roll_deg": 0.0}
+    assert not table_moved({"azimuth_deg": 0.0, "pitch_deg": 0.0, "roll_deg": 0.0}, wrapped)
