@@ -483,6 +483,11 @@ class NorthFinder:
         result = m.message_fields(record.message) if record else self._lost_result(auto=False)
         return self._outcome(result)
 
+    def outcome_of(self, result: dict[str, Any]) -> MeasurementOutcome:
+        """A RESULT this boot made (the automatic one at power-on) with its RAW, samples and
+        calibration, as a measurement's outcome."""
+        return self._outcome(result)
+
     def _outcome(self, result: dict[str, Any]) -> MeasurementOutcome:
         """`result` with its RAW, samples and the calibration, all read in the boot that made
         it: UnitRebooted if the unit rebooted before they were read."""

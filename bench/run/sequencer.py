@@ -20,6 +20,7 @@ from typing import Any, TypeVar, cast
 import numpy as np
 
 from bench import model
+from bench.config.plan import UNIT_DEFAULT_SAMPLE_S
 from bench.config.table_map import short_way
 from bench.decision.sequential import PathEntry, SequentialDesign
 from bench.drivers.northfinder import (
@@ -121,6 +122,8 @@ class Sequencer:
         self.added_checks: dict[int, list[Check]] = {}
         # The table is read back from the units' threads after each result.
         self._table_lock = threading.Lock()
+        # Where the table stood (orientation, read-back) when the units were powered.
+        self._power_on_at: tuple[Orientation, dict[str, float]] | None = None
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -179,7 +182,7 @@ class Sequencer:
             return  # a resumed run keeps the power-on it measured
         first = self.first_orientation()
         if first is not None:
-            self.move(first)
+            self._power_on_at = (first, self.move(first))
         booting = self.switch_unit_power_on() if self.power_control else {}
         try:
             self.each_unit(lambda session: self._power_on_unit(session, booting))
@@ -237,6 +240,28 @@ class Sequencer:
             self.elapsed(), slot, outcome.info.serial, outcome.info.firmware
         )
         self.timeline(f"first north after {outcome.time_to_first_north_s} s", slot)
+        self._keep_automatic(session, outcome.auto_result)
+
+    def _keep_automatic(self, session: UnitSession, result: dict[str, Any] | None) -> None:
+        """The automatic power-on result as the first orientation's measurement: the table
+        stood there from before the RESET that began it. Only at the unit's own sample time
+        (the automatic measurement's, ICD A.5), and only a VALID result of a unit that
+        measures; if the unit is lost meanwhile, the orientation is measured as any other."""
+        if self._power_on_at is None or self.plan.sample_s != UNIT_DEFAULT_SAMPLE_S:
+            return
+        if result is None or "VALID" not in result["flags"]:
+            return
+        if not self.unit(session.slot).measuring:
+            return
+        orientation, table = self._power_on_at
+        started = utc_now()
+        try:
+            kept = session.driver.outcome_of(result)
+        except OperationLost as lost:
+            self._record_loss(session, "automatic result", lost)
+            self.reestablish(session)
+            return
+        self.store(session, "orientation", orientation, 0, started, table, kept, 1, automatic=True)
 
     def step_self_test(self) -> None:
         pending = [s for s in self.sessions if "commanded" not in self.unit(s.slot).self_test]
@@ -503,7 +528,6 @@ class Sequencer:
         repeated, or the unit's automatic measurement stands for it (see `reestablish`);
         `still_since`: host monotonic time since which the table stands still at `table`,
         None while it moves."""
-        slot = session.slot
         started = utc_now()
         outcome, attempts = self.through_lost_operations(
             session,
@@ -511,10 +535,42 @@ class Sequencer:
             lambda: session.driver.measure(round(sample_s * 1000)),
             still_since=still_since,
         )
+        return self.store(
+            session,
+            step,
+            orientation,
+            repeat,
+            started,
+            table,
+            outcome,
+            attempts,
+            still=still_since is not None,
+        )
+
+    def store(
+        self,
+        session: UnitSession,
+        step: str,
+        orientation: Orientation,
+        repeat: int,
+        started: str,
+        table: dict[str, float],
+        outcome: MeasurementOutcome,
+        attempts: int,
+        *,
+        still: bool = True,
+        automatic: bool = False,
+    ) -> dict[str, Any]:
+        """A measurement's record, journalled and returned. With the table `still` it is read
+        back after the result: a table that moved meanwhile is flagged `table_moved`.
+        `automatic`: the unit's own power-on measurement stands for this one."""
+        slot = session.slot
         record = self.evaluate(
             session, step, orientation, repeat, started, table, outcome, attempts
         )
-        if still_since is not None:
+        if automatic:
+            record["automatic"] = True
+        if still:
             with self._table_lock:
                 after = self.table_attitude()
             record["table_after"] = after

@@ -47,9 +47,7 @@ def test_a_series_cut_short_by_invalid_results_gets_the_fixed_sample_rule_at_the
     # 19 of 20 results of RMS 0.07 deg: between the SPRT's lines at 19 (S = 0.093 deg^2,
     # pass below 0.068, fail above 0.118), so only the fixed-sample rule can decide.
     errors = [0.07, -0.07] * 9 + [0.07]
-    assert decide(errors, design, acceptance.accuracy_limits(plan)).decision == (
-        "continue"
-    )
+    assert decide(errors, design, acceptance.accuracy_limits(plan)).decision == ("continue")
     entry = acceptance.look(plan, design, errors, last_block=True)
     limits = design.rule_limits(acceptance.accuracy_limits(plan))
     assert (entry.reason, entry.decision) == ("truncation", guarded(errors, limits).outcome)

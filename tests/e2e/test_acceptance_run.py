@@ -50,11 +50,19 @@ def test_good_unit_passes_with_every_check(bench_run):
     assert sum(m["error"]["azimuth_deg"] ** 2 for m in orientations) == pytest.approx(
         last["sum_sq_deg2"]
     )
+    # The automatic power-on measurement, taken with the table at the first orientation,
+    # counts as that orientation's: the table went there before the unit was powered.
+    first = orientations[0]
+    assert first.get("automatic") and first["orientation_index"] == 0
+    assert "AUTO" in first["measured"]["flags"]
+    assert first["result_id"] == min(m["result_id"] for m in unit["measurements"])
+    assert sum(bool(m.get("automatic")) for m in unit["measurements"]) == 1
     # The HTML shows the path: a table row and a plotted point per look.
     html = (run_dir / "report.html").read_text()
     path_table = html.split('<table class="decision-path">')[1].split("</table>")[0]
     assert path_table.count("<tr>") == len(looks) + 1  # and the header
-    plot = html.split("sequential test after each block")[1].split("</svg>")[0]
+    plot = html[html.index("sequential test after each block") :]
+    plot = plot[: plot.index("</svg>")]
     assert plot.count('class="point"') == len(looks)
     for m in orientations:
         # Each azimuth error lies within 5 predicted sigmas of the predicted mean: the
