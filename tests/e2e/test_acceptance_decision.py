@@ -95,3 +95,25 @@ def test_noisy_unit_near_the_limit_is_not_accepted_unless_proven(bench_run, tmp_
     assert bound > rms["limit"] >= rms["value"]
     assert rms["outcome"] == "marginal" and report["verdict"] == "marginal"
     assert code == 1
+
+
+def test_the_table_goes_on_while_a_unit_is_undecided_and_marks_the_decided_ones_extra(
+    bench_run, tmp_path
+):
+    stored = "[calibration]\neta_deg = 0.12\nmu_deg = -0.35"
+    off = profile(tmp_path, "off", stored, "[calibration]\neta_deg = 0.12\nmu_deg = -0.10")
+    code, report, _ = bench_run("--profile", str(off), "--profile", str(UNITS / "good.toml"))
+    assert code == 1
+    by_slot = {unit["slot"]: unit for unit in report["units"]}
+    bad, good = by_slot[0], by_slot[1]
+    assert (bad["verdict"], good["verdict"]) == ("fail", "pass")
+    assert bad["decision"]["stopped"]["after"] == 4
+    assert good["decision"]["stopped"]["after"] == 8  # the batch ends with the last decision
+    bad_results = [m for m in bad["measurements"] if m["step"] == "orientation"]
+    good_results = [m for m in good["measurements"] if m["step"] == "orientation"]
+    assert len(bad_results) == len(good_results) == 8
+    assert [bool(m["extra"]) for m in bad_results] == [False] * 4 + [True] * 4
+    assert not any(m["extra"] for m in good_results)
+    # The extra results are recorded but change nothing: the statistics are the first four.
+    assert bad["statistics"]["azimuth_deg"]["n"] == 4
+    assert len(bad["decision"]["path"]) == 1
