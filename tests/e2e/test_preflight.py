@@ -58,3 +58,18 @@ def test_an_unwritable_out_folder_is_bad_input_in_one_line(
     error = capsys.readouterr().err.strip()
     assert code == 2
     assert error.startswith("northbench run: --out:") and len(error.splitlines()) == 1
+
+
+def test_a_sequential_plan_that_cannot_be_split_into_balanced_blocks_is_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Blocks of 3 need headings 120 degrees apart: the shipped level 0/45/90/... have none.
+    plan = tmp_path / "acceptance.toml"
+    plan.write_text(
+        (PLANS / "acceptance.toml").read_text().replace("block_size = 4", "block_size = 3")
+    )
+    code = main(["run", str(plan), "--emulate", "--out", str(tmp_path / "out"), "--no-progress"])
+    error = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(error.splitlines()) == 1 and "Traceback" not in error
+    assert str(plan) in error and "decision.block_size" in error and "heading 0" in error

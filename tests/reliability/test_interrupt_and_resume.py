@@ -144,3 +144,40 @@ def test_two_ctrl_c_during_power_on_still_leave_a_report_and_resume_powers_on(tm
     assert_resumed(partial, run_dir, out, code, stderr)
     report, _ = the_report(out)
     assert report["units"][0]["time_to_first_north_s"] is not None
+
+
+def test_a_resumed_sequential_run_walks_its_decision_path_from_the_journal(tmp_path):
+    """Interrupted in its first block, resumed: the looks are recomputed from the journalled
+    measurements and the run still stops where its path decides, short of the truncation."""
+    headings = [{"azimuth_deg": a} for a in range(0, 360, 30)]  # three blocks of four
+    plan = write_plan(
+        tmp_path / "plan.toml",
+        headings,
+        sample_s=50,
+        decision={"sequential": True, "block_size": 4, "min_orientations": 4},
+    )
+    out = tmp_path / "out"
+    profile = write_profile(tmp_path / "unit.toml")
+    args = ("--emulate", "--profile", str(profile), "--time-scale", str(FAST))
+    child = start_child(bench_args(plan, out, *args), tmp_path)
+    wait_for_measurements(staging_dir(out), 2)
+    signal_child(child, signal.SIGINT)
+    partial, run_dir = the_report(out)
+    assert not partial["complete"]
+    code, stderr = run_child(
+        ["run", "--resume", str(run_dir), "--no-progress", "--rerun", "off"], tmp_path
+    )
+    report, _ = the_report(out)
+    assert report["complete"], stderr
+    assert_good_unit_passed(code, report)
+    unit = report["units"][0]
+    decision = unit["decision"]
+    looks = decision["path"]
+    # Within LIMITS the pass line at 4 orientations is below zero: the first pass is at 8.
+    assert [look["orientations"] for look in looks] == [4, 8]
+    assert decision["stopped"] == {"after": 8, "reason": "rms_good", "decision": "pass"}
+    results = [m for m in unit["measurements"] if m["step"] == "orientation"]
+    assert len(results) == 8  # the third block was never measured
+    assert sum(m["error"]["azimuth_deg"] ** 2 for m in results) == pytest.approx(
+        looks[-1]["sum_sq_deg2"]
+    )
