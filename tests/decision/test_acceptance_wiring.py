@@ -12,6 +12,8 @@ from bench.decision.rules import guarded
 from bench.decision.sequential import decide
 from bench.run import acceptance
 from bench.run.sequencer import table_moved
+from bench.run.state import UnitState
+from bench.run.verdict import unit_checks, unit_statistics
 
 PLANS = Path(__file__).resolve().parents[2] / "fixtures" / "plans"
 
@@ -74,3 +76,31 @@ def test_a_table_that_moved_more_than_a_thousandth_of_a_degree_is_flagged(after,
     assert table_moved(before, after) is moved
     wrapped = {"azimuth_deg": 359.9995, "pitch_deg": 0.0, "roll_deg": 0.0}
     assert not table_moved({"azimuth_deg": 0.0, "pitch_deg": 0.0, "roll_deg": 0.0}, wrapped)
+
+
+def test_latitude_used_and_valid_results_checks_from_the_records() -> None:
+    """The RESULT's latitude against the station's (the firmware check recomputes with the
+    unit's own and cannot see a wrong one), and every invalid result named."""
+    plan = load_plan(PLANS / "quick.toml")
+
+    def full(index: int, error: float | None, flags: list[str], latitude: float) -> dict:
+        m = record(index, error, flags)
+        m["measured"]["latitude_deg"] = latitude
+        m["error"] |= {"pitch_deg": 0.0, "roll_deg": 0.0, "firmware_arithmetic_deg": 1e-6}
+        return m
+
+    unit = UnitState(0, "pty")
+    unit.measurements = [
+        full(0, 0.01, ["VALID"], 31.2),
+        full(1, None, ["MOTION"], 31.2),
+        full(1, -0.01, ["VALID"], 31.2),
+        full(2, 0.02, ["VALID"], 31.25),  # a unit that used another latitude here
+    ]
+    statistics = unit_statistics(unit, plan.limits.rms_confidence)
+    checks = {c.name: c for c in unit_checks(unit, statistics, plan, 31.2, plan.steps, {})}
+    latitude = checks["latitude_used_deg"]
+    assert latitude.outcome == "fail" and latitude.value == pytest.approx(0.05)
+    valid = checks["valid_results"]
+    assert (valid.outcome, valid.value) == ("fail", 1)
+    assert "orientation 1: MOTION" in valid.detail
+    assert statistics["azimuth_deg"]["n"] == statistics["pitch_deg"]["n"] == 3
