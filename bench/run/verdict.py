@@ -82,7 +82,7 @@ _SEQUENTIAL_FAILS = {
 }
 
 
-def _rule_detail(result: RuleResult, name: str, bound: float | None, confidence: float) -> str:
+def _rule_detail(result: RuleResult, bound: float | None, confidence: float) -> str:
     if result.rule == "guarded":
         shown = f", {confidence:.0%} upper bound {bound:.4f} deg" if bound is not None else ""
         return f"n={result.n}, guarded{shown}"
@@ -99,15 +99,16 @@ def azimuth_checks(plan: Any, unit: UnitState) -> list[c.Check]:
     errors = acceptance.errors_of(unit.measurements)
     stopped = (unit.decision or {}).get("stopped") or {}
     if plan.decision.sequential:
-        design = acceptance.design_for(plan, unit.decision["design"]["full_orientations"])
-        limits = design.rule_limits(limits)
+        # The design's confidence does not depend on the list's length: the plan's will do
+        # for a unit not yet looked at (a run that ended early).
+        limits = acceptance.design_for(plan, len(plan.orientation_list())).rule_limits(limits)
     result = acceptance.rule_result(plan, errors, limits)
     failed = _SEQUENTIAL_FAILS.get(stopped.get("reason", ""))
     checks = []
     for decision in result.checks:
         outcome, detail = (
             decision.outcome,
-            _rule_detail(result, decision.name, decision.bound, limits.confidence),
+            _rule_detail(result, decision.bound, limits.confidence),
         )
         if failed is not None and failed[0] == decision.name:
             outcome = "fail"

@@ -45,7 +45,9 @@ def test_sigkill_loses_no_completed_measurement_and_resume_finishes_the_run(tmp_
     args = ("--emulate", "--profile", str(profile), "--time-scale", str(FAST))
     child = start_child(bench_args(plan, out, *args), tmp_path)
     run_dir = staging_dir(out)
-    wait_for_measurements(run_dir, 2)
+    # The first is the automatic power-on result (at 50 s it counts for the first heading):
+    # two more, so that the bench has moved on from at least one MEASURE's result.
+    wait_for_measurements(run_dir, 3)
     signal_child(child, signal.SIGKILL)
     assert child.returncode == -signal.SIGKILL
 
