@@ -58,11 +58,12 @@ SEED = 20261217
 RATIOS = [round(0.3 + 0.1 * i, 1) for i in range(13)]
 BIAS_RATIOS = [0.0, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4]
 OTHER_RMS_RATIO = 0.35  # a good unit's scatter beside a bias: the good profile's 0.035 deg
-# Issue 13 gives the mean its own limit in the shipped plan; the plan file is changed apart.
-MEAN_LIMIT_DEG = 0.05
 UNITS_PER_BATCH = 4
 # ICD A.3's shortest MEASURE: what the motion and tilt-alarm checks need to show their flag.
 SHORTEST_SAMPLE_S = 1.0
+# The motion check's sample in the plan before issue 13 (the shipped plan now samples 1 s):
+# "today's steps" are the fixed plan's as it was.
+TODAY_MOTION_SAMPLE_S = 20.0
 
 
 def plan_setting(block_size: int = 4) -> tuple:
@@ -86,7 +87,7 @@ def plan_setting(block_size: int = 4) -> tuple:
         UnitSpread.from_plan_and_profile(plan.unit_spec, profile.sensor),
         plan.sample_s,
     )
-    limits = AccuracyLimits.from_plan(plan.limits, mean_deg=MEAN_LIMIT_DEG)
+    limits = AccuracyLimits.from_plan(plan.limits)
     return plan, station, profile, design, blocks, error_model, limits
 
 
@@ -184,7 +185,7 @@ def batches(plan, profile, design, blocks, error_model, limits, rng) -> dict:
         plan.orientation_list(), {"azimuth_deg": 0.0, "pitch_deg": 0.0, "roll_deg": 0.0}
     )
     tour = block_tour(blocks)
-    today = step_times(plan, profile, auto_counts=False, motion_sample_s=plan.motion.sample_s)
+    today = step_times(plan, profile, auto_counts=False, motion_sample_s=TODAY_MOTION_SAMPLE_S)
     shortest = step_times(plan, profile, auto_counts=True, motion_sample_s=SHORTEST_SAMPLE_S)
     errors = error_model.draw(rng, RUNS * UNITS_PER_BATCH, 0.5 * limits.rms_deg)
     result = {
@@ -314,8 +315,7 @@ def main() -> None:
             "mean_deg": limits.mean_deg,
             "max_abs_deg": limits.max_abs_deg,
             "confidence": limits.confidence,
-            "mean_limit_note": "issue 13's shipped value; the plan file still says "
-            f"{plan.limits.azimuth_mean_deg}",
+            "mean_limit_note": "the shipped plan's limits.azimuth_mean_deg",
         },
         "design": {
             **design.__dict__,
