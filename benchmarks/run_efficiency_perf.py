@@ -45,6 +45,9 @@ def least_allowed_wall_s(report: dict) -> float:
     instrument_s = unit["time_to_first_north_s"]
     here = {"azimuth_deg": 0.0, "pitch_deg": 0.0, "roll_deg": 0.0}
     for m in unit["measurements"]:  # the other units measure at the same time
+        if m.get("automatic"):  # the power-on result, inside the time to first north
+            here = m["table"]
+            continue
         instrument_s += m["measured"]["duration_ms"] / 1000.0
         if m["step"] != "motion":  # every other measurement follows a move and a settle
             travel = move_travel(here, SimpleNamespace(**m["table"]))
