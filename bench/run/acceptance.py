@@ -11,6 +11,7 @@ run looks again at the same blocks from the journaled measurements, so it walks 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any, TypeVar
 
 from bench.decision.blocks import balanced_blocks
@@ -117,8 +118,53 @@ def look(
     entry = decide(errors, design, limits)
     if last_block and entry.decision == "continue":
         outcome = rule_result(plan, errors, design.rule_limits(limits)).outcome
-        entry = PathEntry(**{**entry.as_dict(), "decision": outcome, "reason": "truncation"})
+        entry = replace(entry, decision=outcome, reason="truncation")
     return entry
+
+
+def unit_path(
+    plan: Any,
+    design: SequentialDesign,
+    measurements: Sequence[Measurement],
+    blocks: Sequence[set[int]],
+    last: bool,
+) -> tuple[list[PathEntry], dict[str, Any] | None]:
+    """A unit's looks after the blocks measured so far (their orientation indices), from its
+    measurements alone, up to the first that decides; and what it stopped at, if it did.
+    `last`: the final block is the plan's last. A fixed plan decides once, at its end."""
+    path: list[PathEntry] = []
+    indices: set[int] = set()
+    for number, block in enumerate(blocks):
+        indices |= block
+        final = last and number == len(blocks) - 1
+        if not (plan.decision.sequential or final):
+            continue
+        errors = errors_of(measurements, indices)
+        invalid = [m for m in invalid_results(measurements) if m["orientation_index"] in indices]
+        refused = len(invalid) > plan.limits.invalid_results
+        if not errors:
+            if refused or final:
+                reason = "invalid_results" if refused else "no_valid_result"
+                return path, {"after": 0, "reason": reason, "decision": "fail"}
+            continue
+        if not plan.decision.sequential:
+            outcome = rule_result(plan, errors, accuracy_limits(plan)).outcome
+            if refused:
+                outcome, reason = "fail", "invalid_results"
+            else:
+                reason = "fixed_sample"
+            return path, {"after": len(errors), "reason": reason, "decision": outcome}
+        entry = look(plan, design, errors, final)
+        if refused and entry.decision != "fail":
+            entry = replace(entry, decision="fail", reason="invalid_results")
+        path.append(entry)
+        if entry.decision != "continue":
+            return path, {
+                "after": entry.orientations,
+                "reason": entry.reason,
+                "decision": entry.decision,
+            }
+    return path, None
 
 
 def decided(decision: Mapping[str, Any] | None) -> bool:

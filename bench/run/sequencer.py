@@ -22,7 +22,7 @@ import numpy as np
 from bench import model
 from bench.config.plan import UNIT_DEFAULT_SAMPLE_S
 from bench.config.table_map import short_way
-from bench.decision.sequential import PathEntry, SequentialDesign
+from bench.decision.sequential import SequentialDesign
 from bench.drivers.northfinder import (
     MeasurementOutcome,
     NorthFinder,
@@ -364,7 +364,9 @@ class Sequencer:
             unit = self.unit(session.slot)
             if acceptance.decided(unit.decision):
                 continue
-            path, stopped = self._path(unit, design, blocks, last)
+            path, stopped = acceptance.unit_path(
+                self.plan, design, unit.measurements, [{o.index for o in b} for b in blocks], last
+            )
             record = acceptance.decision_record(self.plan, design, path, stopped)
             self.record("unit", slot=session.slot, fields={"decision": record})
             if stopped is not None:
@@ -373,51 +375,6 @@ class Sequencer:
                     f"{stopped['reason']}",
                     session.slot,
                 )
-
-    def _path(
-        self,
-        unit: UnitState,
-        design: SequentialDesign,
-        blocks: Sequence[Sequence[Orientation]],
-        last: bool,
-    ) -> tuple[list[PathEntry], dict[str, Any] | None]:
-        path: list[PathEntry] = []
-        indices: set[int] = set()
-        for number, block in enumerate(blocks):
-            indices |= {o.index for o in block}
-            final = last and number == len(blocks) - 1
-            if not (self.plan.decision.sequential or final):
-                continue  # a fixed plan decides once, at its end
-            errors = acceptance.errors_of(unit.measurements, indices)
-            invalid = [
-                m
-                for m in acceptance.invalid_results(unit.measurements)
-                if m["orientation_index"] in indices
-            ]
-            refused = len(invalid) > self.plan.limits.invalid_results
-            if not errors:
-                if refused or final:
-                    return path, {"after": 0, "reason": "invalid_results", "decision": "fail"}
-                continue
-            if not self.plan.decision.sequential:
-                outcome = acceptance.rule_result(
-                    self.plan, errors, acceptance.accuracy_limits(self.plan)
-                ).outcome
-                reason = "invalid_results" if refused else "fixed_sample"
-                return path, {"after": len(errors), "reason": reason, "decision": outcome}
-            entry = acceptance.look(self.plan, design, errors, final)
-            if refused and entry.decision != "fail":
-                entry = PathEntry(
-                    **{**entry.as_dict(), "decision": "fail", "reason": "invalid_results"}
-                )
-            path.append(entry)
-            if entry.decision != "continue":
-                return path, {
-                    "after": entry.orientations,
-                    "reason": entry.reason,
-                    "decision": entry.decision,
-                }
-        return path, None
 
     def step_motion(self) -> None:
         motion = self.plan.motion

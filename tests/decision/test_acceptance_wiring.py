@@ -104,3 +104,23 @@ def test_latitude_used_and_valid_results_checks_from_the_records() -> None:
     assert (valid.outcome, valid.value) == ("fail", 1)
     assert "orientation 1: MOTION" in valid.detail
     assert statistics["azimuth_deg"]["n"] == statistics["pitch_deg"]["n"] == 3
+
+
+def test_unit_path_stops_at_the_look_whose_block_held_an_invalid_result() -> None:
+    plan = load_plan(PLANS / "acceptance.toml")
+    design = acceptance.design_for(plan, 20)
+    small = [0.01, -0.01, 0.02, -0.02]
+    measurements = [record(i, e, ["VALID"]) for i, e in enumerate(small)]
+    measurements += [record(4, None, ["MOTION"]), record(4, 0.01, ["VALID"], retry=1)]
+    measurements += [record(i, e, ["VALID"]) for i, e in zip(range(5, 8), small, strict=False)]
+    blocks = [{0, 1, 2, 3}, {4, 5, 6, 7}]
+    path, stopped = acceptance.unit_path(plan, design, measurements, blocks, last=False)
+    # Four results cannot pass (the pass line at 4 is below zero); the second block's MOTION
+    # fails the unit there, whatever its errors say.
+    assert [(e.orientations, e.decision) for e in path] == [(4, "continue"), (8, "fail")]
+    assert stopped == {"after": 8, "reason": "invalid_results", "decision": "fail"}
+    fixed = plan.model_copy(
+        update={"decision": plan.decision.model_copy(update={"sequential": False})}
+    )
+    path, stopped = acceptance.unit_path(fixed, design, measurements, [set(range(8))], last=True)
+    assert path == [] and stopped == {"after": 8, "reason": "invalid_results", "decision": "fail"}
