@@ -10,6 +10,7 @@ run looks again at the same blocks from the journaled measurements, so it walks 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any, TypeVar
@@ -171,6 +172,14 @@ def decided(decision: Mapping[str, Any] | None) -> bool:
     return bool(decision) and decision.get("stopped") is not None  # type: ignore[union-attr]
 
 
+def _finite(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """JSON has no infinity: a bound one result cannot give (no spread) is null."""
+    return {
+        key: None if isinstance(value, float) and not math.isfinite(value) else value
+        for key, value in entry.items()
+    }
+
+
 def decision_record(
     plan: Any,
     design: SequentialDesign,
@@ -191,6 +200,6 @@ def decision_record(
             "min_orientations": design.min_orientations,
             "confidence": design.rule_limits(accuracy_limits(plan)).confidence,
         },
-        "path": [entry.as_dict() for entry in path],
+        "path": [_finite(entry.as_dict()) for entry in path],
         "stopped": dict(stopped) if stopped is not None else None,
     }

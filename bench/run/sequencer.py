@@ -313,12 +313,22 @@ class Sequencer:
         blocks = acceptance.blocks_of(self.plan, orientations)
         design = acceptance.design_for(self.plan, len(orientations))
         for number in range(len(blocks)):
+            visited: list[Orientation] = []
             for orientation in travel_order(blocks[number], self.table_attitude()):
                 for repeat in range(self.plan.repeats):
                     self.measure_orientation(orientation, repeat)
+                visited.append(orientation)
+                if self.plan.decision.sequential and len(visited) < len(blocks[number]):
+                    # A max error beyond its limit fails at once, without the block's end.
+                    self.look(design, [*blocks[:number], visited], last=False, beyond_max=True)
+                if self.all_decided():
+                    return
             self.look(design, blocks[: number + 1], last=number == len(blocks) - 1)
-            if all(acceptance.decided(self.unit(s.slot).decision) for s in self.active()):
-                break
+            if self.all_decided():
+                return
+
+    def all_decided(self) -> bool:
+        return all(acceptance.decided(self.unit(s.slot).decision) for s in self.active())
 
     def measure_orientation(self, orientation: Orientation, repeat: int) -> None:
         """Every unit that still needs a result here, until each has a valid one or its
@@ -356,13 +366,23 @@ class Sequencer:
         return len(still) <= self.plan.decision.invalid_retries
 
     def look(
-        self, design: SequentialDesign, blocks: Sequence[Sequence[Orientation]], last: bool
+        self,
+        design: SequentialDesign,
+        blocks: Sequence[Sequence[Orientation]],
+        last: bool,
+        *,
+        beyond_max: bool = False,
     ) -> None:
         """Each undecided unit's decision after the blocks measured so far, recomputed from
-        its measurements look by look (a resumed run walks the same path)."""
+        its measurements look by look (a resumed run walks the same path). `beyond_max`:
+        inside a block, only for units with an error beyond the max limit (they fail)."""
+        limit = self.plan.limits.azimuth_max_abs_deg
         for session in self.active():
             unit = self.unit(session.slot)
             if acceptance.decided(unit.decision):
+                continue
+            errors = acceptance.errors_of(unit.measurements)
+            if beyond_max and not any(abs(error) > limit for error in errors):
                 continue
             path, stopped = acceptance.unit_path(
                 self.plan, design, unit.measurements, [{o.index for o in b} for b in blocks], last

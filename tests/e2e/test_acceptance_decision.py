@@ -117,3 +117,16 @@ def test_the_table_goes_on_while_a_unit_is_undecided_and_marks_the_decided_ones_
     # The extra results are recorded but change nothing: the statistics are the first four.
     assert bad["statistics"]["azimuth_deg"]["n"] == 4
     assert len(bad["decision"]["path"]) == 1
+
+
+def test_an_error_beyond_the_max_limit_fails_at_once_inside_a_block(bench_run, tmp_path):
+    # Half a degree off: the first result (the automatic one, at the first heading) is
+    # beyond the 0.3 deg max limit, and the table does not go on.
+    stored = "[calibration]\neta_deg = 0.12\nmu_deg = -0.35"
+    off = profile(tmp_path, "far", stored, "[calibration]\neta_deg = 0.12\nmu_deg = 0.15")
+    code, report, _ = bench_run("--profile", str(off))
+    assert code == 1
+    decision = report["units"][0]["decision"]
+    assert decision["stopped"] == {"after": 1, "reason": "max_abs", "decision": "fail"}
+    assert len(orientation_results(report)) == 1
+    assert check(report, 0, "azimuth_max_abs_deg")["outcome"] == "fail"
