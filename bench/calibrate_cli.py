@@ -15,16 +15,14 @@ import argparse
 import contextlib
 import dataclasses
 import json
-import math
 import sys
 import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from bench import calibration as cal
+from bench import calibration_noise
 from bench.calibration_checks import CalibrationOutcome, StoredCalibration, calibration_checks
 from bench.drivers.northfinder import CalibrationNotStored, NorthFinder, UnitRefused
 from bench.errors import BadInput, RunAborted
@@ -42,36 +40,39 @@ from bench.run.session import (
 )
 from bench.run.signals import stop_signals_raise
 from bench.run.verdict import accuracy_errors
-from protocol.messages import SENSOR_CHANNELS, calibration_crc
+from protocol.messages import calibration_crc
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
 # Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
 FALLBACK_ACCEL_NOISE_G = 5e-5
 
 
-def sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.ChannelSigmas:
-    """1-sigma of one position mean per channel: from the unit's own 1 Hz samples if it
-    reported them (the median over all positions of std / sqrt(n)), else the plan's spec."""
-    per_channel: dict[str, list[float]] = {channel: [] for channel in SENSOR_CHANNELS}
-    for record in records:
-        for position in record["raw"]:
-            spread = position.get("sample_std")
-            if spread:
-                for channel in SENSOR_CHANNELS:
-                    per_channel[channel].append(spread[channel] / math.sqrt(position["samples"]))
-    if all(per_channel.values()):
-        return cal.ChannelSigmas(**{c: float(np.median(v)) for c, v in per_channel.items()})
+def per_sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.ChannelSigmas:
+    """1-sigma of one 1 Hz sample per channel: pooled over the unit's own samples if it
+    reported them (bench.calibration_noise), else the plan's spec."""
+    pooled = calibration_noise.pooled_sample_sigmas(records)
+    if pooled is not None:
+        return pooled
     spec = UnitParams(
-        arw_dpsh=plan.unit_spec.arw_dpsh,
-        accel_noise_g=FALLBACK_ACCEL_NOISE_G,
-        sample_s=plan.sample_s,
+        arw_dpsh=plan.unit_spec.arw_dpsh, accel_noise_g=FALLBACK_ACCEL_NOISE_G, sample_s=1.0
     )
     return cal.ChannelSigmas.from_unit_params(spec)
 
 
+def slow_noise_spec(plan: Any) -> calibration_noise.SlowNoiseSpec:
+    spec = plan.unit_spec
+    return calibration_noise.SlowNoiseSpec(
+        spec.bias_instability_dph, spec.rrw_dphph, spec.accel_bias_instability_g
+    )
+
+
 def observations(
-    records: Sequence[Mapping[str, Any]], sigmas: cal.ChannelSigmas, latitude: float
+    records: Sequence[Mapping[str, Any]],
+    per_sample: cal.ChannelSigmas,
+    slow: calibration_noise.SlowNoiseSpec,
+    latitude: float,
 ) -> list[cal.CalibrationObservation]:
+    """One observation per record, its sigmas for its own positions' sample count."""
     return [
         cal.CalibrationObservation(
             raw=evaluate.raw_means(record["raw"]),
@@ -79,7 +80,9 @@ def observations(
             pitch_deg=record["truth"]["pitch_deg"],
             roll_deg=record["truth"]["roll_deg"],
             latitude_deg=latitude,
-            sigma=sigmas,
+            sigma=calibration_noise.position_mean_sigmas(
+                per_sample, record["raw"][0]["samples"], slow
+            ),
         )
         for record in records
     ]
@@ -109,16 +112,26 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
     records = [m for m in unit.measurements if m["step"] == "orientation" and m["raw"]]
     if not records:
         raise RunAborted("calibrate: no RAW data was collected")
-    sigmas = sample_sigmas(records, bench.plan)
+    per_sample = per_sample_sigmas(records, bench.plan)
+    slow = slow_noise_spec(bench.plan)
+    observed = observations(records, per_sample, slow, bench.station.latitude_deg)
     try:
-        result = cal.estimate_calibration(observations(records, sigmas, bench.station.latitude_deg))
+        result = cal.estimate_calibration(observed)
     except cal.GeometryError as exc:
         raise BadInput(f"plan {bench.plan.name!r}: orientations: {exc}") from None
+    type_b = calibration_noise.MuTypeB.of(
+        bench.station.units[0].seating_sigma_deg,
+        [record["table"]["azimuth_deg"] for record in records],
+    )
     document: dict[str, Any] = {
         "serial": unit.serial,
         "run_id": sequencer.state.header["run_id"],
         **result.as_dict(),
-        "channel_sigmas": dataclasses.asdict(sigmas),
+        "mu_uncertainty": type_b.uncertainty(result.mu_deg.sigma if result.mu_deg else None),
+        # The first orientation's (every orientation of a plan has the same sample count).
+        "channel_sigmas": dataclasses.asdict(observed[0].sigma),
+        "channel_sample_sigmas": dataclasses.asdict(per_sample),
+        "slow_noise_stated": dataclasses.asdict(slow),
         "calibration_before": records[-1]["calibration"],
         "written": None,
     }
@@ -131,7 +144,7 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
             document["written"] = {**stored.read_back, "verified": True}
         what = "written and verified" if stored.verified else "not stored"
         sequencer.unit_event(session.slot, "calibration", f"{what}: {stored.detail}")
-    checks = calibration_checks(CalibrationOutcome(result, stored))
+    checks = calibration_checks(CalibrationOutcome(result, stored, type_b))
     document["checks"] = [check.as_dict() for check in checks]
     document["verdict"] = c.verdict(checks)
     return document
@@ -185,10 +198,12 @@ def print_run(title: str, report: Mapping[str, Any], run_dir: Path) -> None:
 
 
 def print_calibration(document: Mapping[str, Any]) -> None:
+    mu = document["mu_uncertainty"]
     print(
         f"eta {document['eta_deg']} +- {document['eta_sigma_deg']} deg "
         f"(bound {document['eta_crlb_deg']}), mu {document['mu_deg']} +- "
-        f"{document['mu_sigma_deg']} deg (bound {document['mu_crlb_deg']})"
+        f"{document['mu_sigma_deg']} deg (bound {document['mu_crlb_deg']}; with type B "
+        f"{mu['type_b_deg']:.5f}: +- {mu['combined_deg']} deg)"
     )
     print("calibration checks")
     print("\n".join(check_lines(document["checks"], detail=True)))

@@ -18,6 +18,7 @@ from typing import Any
 from scipy.stats import chi2
 
 from bench import calibration as cal
+from bench.calibration_noise import MuTypeB
 from bench.run import checks as c
 
 # The estimator's sigma is the Cramer-Rao bound when its noise model holds (it is efficient);
@@ -55,20 +56,31 @@ class CalibrationOutcome:
 
     result: cal.CalibrationResult
     stored: StoredCalibration | None  # None: not asked to write (no --write)
+    mu_type_b: MuTypeB | None = None  # the stated uncertainties the mu check reports beside
 
 
 def _sigma_check(
-    name: str, estimate: cal.Estimate | None, bound: float | None, result: cal.CalibrationResult
+    name: str,
+    estimate: cal.Estimate | None,
+    bound: float | None,
+    result: cal.CalibrationResult,
+    type_b: MuTypeB | None = None,
 ) -> c.Check:
+    """The statistical sigma against the bound (the bound knows only the samples' noise, so
+    a type B term has no place in the comparison; it is reported beside it)."""
     if estimate is None or bound is None:
         return c.not_delivered(name, f"not estimated: {result.message}")
+    combined = ""
+    if type_b is not None:
+        total = math.hypot(estimate.sigma, type_b.combined_deg)
+        combined = f"; with type B {type_b.combined_deg:.4g} deg combined {total:.4g} deg"
     return c.check_limit(
         name,
         estimate.sigma,
         SIGMA_BOUND_FACTOR * bound,
         "deg",
-        detail=f"{estimate.sigma / bound:.3f} x its Cramer-Rao bound {bound:.4g} deg "
-        f"(limit {SIGMA_BOUND_FACTOR:g} x)",
+        detail=f"statistical {estimate.sigma / bound:.3f} x its Cramer-Rao bound {bound:.4g} "
+        f"deg (limit {SIGMA_BOUND_FACTOR:g} x){combined}",
     )
 
 
@@ -81,7 +93,7 @@ def mu_sigma(name: str, outcome: CalibrationOutcome) -> c.Check:
     result = outcome.result
     # A mu from an eta known elsewhere has no bound of this geometry to be judged against.
     estimated = result.mu_deg if result.mu_source == "estimated" else None
-    return _sigma_check(name, estimated, result.mu_crlb_deg, result)
+    return _sigma_check(name, estimated, result.mu_crlb_deg, result, outcome.mu_type_b)
 
 
 def residual_chi2(name: str, outcome: CalibrationOutcome) -> c.Check:

@@ -156,6 +156,14 @@ class UnitSpec(StrictModel):
     accel_bias_residual_g: NonNegative = 1e-4
     arw_dpsh: NonNegative = 0.001
     """Angle random walk, deg/sqrt(h)."""
+    # The slow noise the calibration carries beside the samples' spread, which cannot see it
+    # (bench.calibration_noise); none stated: white noise.
+    bias_instability_dph: NonNegative = 0.0
+    """Bias instability of each gyro, deg/h."""
+    rrw_dphph: NonNegative = 0.0
+    """Rate random walk of each gyro, deg/h/sqrt(h)."""
+    accel_bias_instability_g: NonNegative = 0.0
+    """Bias instability of each accelerometer, g."""
 
 
 class CharacterizationLimits(StrictModel):

@@ -17,6 +17,7 @@ table's zero, which serial port each slot's unit is on). Its file is TOML:
     baudrate = 115200
     slot = 0
     slot_offset_deg = 0.0
+    seating_sigma_deg = 0.002       # optional: the fixture's seating, 1-sigma (the default)
 
 Command-line options may replace the ports, the table URL, the latitude, the north offset and
 the time scale for one run (`with_overrides`); the result is validated like the file.
@@ -142,6 +143,9 @@ class UnitSlot(StrictModel):
     slot: int = Field(ge=0)
     slot_offset_deg: Heading = 0.0
     """The unit's turn about the platform's z axis on this slot."""
+    seating_sigma_deg: float = Field(default=0.002, ge=0, allow_inf_nan=False)
+    """Standard uncertainty of the case's azimuth as seated in this slot's fixture: a
+    type B term of the calibration's mu (bench.calibration_noise)."""
     reconnect_port: SerialPort | None = None
     """Where the unit's adapter may reappear after a disconnect, if not at `port`."""
 

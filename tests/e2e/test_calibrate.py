@@ -13,6 +13,7 @@ fails them.
 from __future__ import annotations
 
 import json
+import math
 import struct
 import tomllib
 import zlib
@@ -112,6 +113,13 @@ def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_pat
     # An unbiased estimate can be no surer than the bound, and should be no less sure.
     assert eta_bound / 1.2 <= document["eta_sigma_deg"] <= 1.2 * eta_bound
     assert mu_bound / 1.2 <= document["mu_sigma_deg"] <= 1.2 * mu_bound
+    # mu also carries what no sample shows: the fixture's seating (the station's default
+    # 0.002 deg) and the table's read-back (ICD part B's 0.001 deg band, rectangular;
+    # float32 rounding), reported beside the statistical sigma and combined with it.
+    mu = document["mu_uncertainty"]
+    assert mu["statistical_deg"] == document["mu_sigma_deg"]
+    assert mu["type_b_deg"] == pytest.approx(math.hypot(0.002, 0.001 / math.sqrt(3)), rel=1e-3)
+    assert mu["combined_deg"] == pytest.approx(math.hypot(mu["statistical_deg"], mu["type_b_deg"]))
     assert document["written"]["verified"] is True
     assert document["written"]["eta_deg"] == document["eta_deg"]
     # Before: the uncompensated eta/2 = 0.15 deg fails; after: the acceptance run passes.
