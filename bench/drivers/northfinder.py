@@ -113,6 +113,15 @@ class PortReopened(OperationLost):
         self.downtime_s = downtime_s
 
 
+@dataclass(frozen=True)
+class PowerCame:
+    """The bench switched a unit's power on: its link's event cursor from just before, and
+    the instant it did (host monotonic seconds), from which its time to first north runs."""
+
+    cursor: int
+    at: float
+
+
 @dataclass
 class PowerOnOutcome:
     hello: m.Hello
@@ -346,18 +355,17 @@ class NorthFinder:
         self.capabilities = info.capabilities
         return info
 
-    def power_on(self, latitude_deg: float, *, booting_since: int | None = None) -> PowerOnOutcome:
-        """RESET, then A.5 to the first north.
+    def power_on(self, latitude_deg: float, *, powered: PowerCame | None = None) -> PowerOnOutcome:
+        """From a fresh boot, A.5 to the first north.
 
-        The latitude goes in during spin-up, as an operator would dial it; the time to first
-        north runs from HELLO to the automatic RESULT, in instrument time. `booting_since`:
-        the unit was just powered, so first its HELLO is awaited (an event cursor from before
-        the power came): a command sent while it boots is lost, and its retry waits out a
-        timeout in which the unit may already start its automatic measurement.
+        The boot is the power-up the bench just switched (`powered`: its HELLO is awaited,
+        a command sent while the unit boots being lost), or else a RESET. The time to first
+        north runs from the instant the bench switched the coil on or sent that RESET (the
+        unit's A.5 sequence starts at either) to the automatic RESULT, in instrument time.
+        The latitude goes in during spin-up, as an operator would dial it.
         """
-        if booting_since is not None:
-            self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, booting_since)
-        hello, hello_at, cursor = self._reset()
+        booted = self._powered_up(powered) if powered is not None else None
+        hello, booted_at, cursor = booted or self._reset()
         self.boot_id = hello.boot_id
         self.set_latitude(latitude_deg)  # in BOOT, which takes it (A.6)
         info = self.identify()
@@ -372,31 +380,46 @@ class NorthFinder:
             self._automatic_seen_in = self.boot_id
             valid = auto_result is not None and "VALID" in auto_result["flags"]
             if result_at is not None and valid:  # a MOTION or TILT result found no north
-                first_north = round((result_at - hello_at) * self.time_scale, 3)
+                first_north = round((result_at - booted_at) * self.time_scale, 3)
         else:
             self._wait_for_ready()  # the report comes before READY (A.5)
         self._check_boot(ask=True)  # a reboot whose HELLO the line lost
         return PowerOnOutcome(hello, info, self_test, auto_result, first_north)
 
+    def _powered_up(self, powered: PowerCame) -> tuple[m.Hello, float, int] | None:
+        """The power-up's HELLO, when the power came and the cursor after it; None (RESET
+        then) when no HELLO came, or when the unit has booted again since (a power-on
+        repeated after the unit was lost in it: that power-up no longer counts)."""
+        record = self._event(
+            lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, powered.cursor
+        )
+        if record is None:
+            self.notify("warn", "no HELLO after the power came; RESET, first north timed from it")
+            return None
+        if record.message.boot_id != self.link.boot_id:
+            return None
+        return record.message, powered.at, record.index + 1
+
     def _reset(self) -> tuple[m.Hello, float, int]:
         """RESET until a new boot shows: its HELLO, or STATUS with a new BOOT_ID when the line
-        lost the HELLO. Returns the HELLO, when it came (host seconds) and the cursor after."""
+        lost the HELLO. Returns the HELLO, when the RESET that booted the unit was sent (host
+        seconds) and the cursor after."""
         before = self.identify()  # first contact: a silent or garbled line ends the run here
         for _ in range(RESET_ATTEMPTS):
             cursor = self.link.event_cursor()
+            sent_at = time.monotonic()
             # A.6: RESET is never retransmitted; the HELLO that follows is its answer.
             self._exchange(m.Reset(), reply_optional=True)
             record = self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, cursor)
             if record is not None:
-                return record.message, record.received_at, record.index + 1
+                return record.message, sent_at, record.index + 1
             status = self._status()
             if status.boot_id != before.boot_id:
                 self.notify("warn", "HELLO lost on the line; the new boot shows in STATUS")
-                hello_at = time.monotonic() - status.uptime_ms / 1000 / self.time_scale
                 hello = m.Hello(
                     status.boot_id, before.serial, before.firmware, before.protocol_version
                 )
-                return hello, hello_at, cursor
+                return hello, sent_at, cursor
         raise UnitLost(f"{self.link.url}: no new boot after {RESET_ATTEMPTS} RESET commands")
 
     def _first_north(self, cursor: int) -> tuple[dict[str, Any] | None, float | None]:

@@ -24,6 +24,7 @@ from bench.drivers.northfinder import (
     NorthFinder,
     OperationLost,
     PortReopened,
+    PowerCame,
     UnitLost,
     UnitRebooted,
 )
@@ -184,15 +185,17 @@ class Sequencer:
                 [s for s in self.sessions if not self.powered_on(s)],
             )
 
-    def switch_unit_power_on(self) -> dict[int, int]:
+    def switch_unit_power_on(self) -> dict[int, PowerCame]:
         """Power every unit; returns, for each slot whose power was off, its link's event
-        cursor from before: that unit boots now, and hears nothing until its HELLO."""
+        cursor from before and the instant of the switching: that unit boots now, and hears
+        nothing until its HELLO."""
         off = [s for s in self.sessions if not self.table.unit_power(s.slot)]
-        booting = {s.slot: s.driver.link.event_cursor() for s in off}
+        at = time.monotonic()
+        booting = {s.slot: PowerCame(s.driver.link.event_cursor(), at) for s in off}
         self.table.set_unit_power(True)
         return booting
 
-    def cycle_unit_power(self, why: str) -> dict[int, int]:
+    def cycle_unit_power(self, why: str) -> dict[int, PowerCame]:
         """Off, a pause the units' supplies need, on: a real power-up with a new BOOT_ID.
         Returns each slot's event cursor from before the power came back."""
         self.timeline(f"unit power cycled through the table's coil: {why}")
@@ -200,13 +203,13 @@ class Sequencer:
         time.sleep(POWER_OFF_PAUSE_S / self.time_scale)
         return self.switch_unit_power_on()
 
-    def _power_on_unit(self, session: UnitSession, booting: Mapping[int, int]) -> None:
+    def _power_on_unit(self, session: UnitSession, booting: Mapping[int, PowerCame]) -> None:
         slot = session.slot
-        since = booting.get(slot)
+        powered = booting.get(slot)
         outcome, _ = self.through_lost_operations(
             session,
             "power-on",
-            lambda: session.driver.power_on(self.latitude_deg, booting_since=since),
+            lambda: session.driver.power_on(self.latitude_deg, powered=powered),
             recover=False,
         )
         self.note_boot(slot, outcome.hello.boot_id)

@@ -183,14 +183,19 @@ def test_a_long_slow_cable_is_waited_for(tmp_path):
     arrive; one is taken, the other matches nothing (as does RESET's late reply, which the
     bench stops waiting for: the HELLO is its answer).
 
-    The truth is the unit's own RESULTs as they reached the bench, not the clean run's: the
-    power-up boot finishes its automatic measurement before its HELLO is through the cable,
-    so this run's result ids (and with them the noise drawn) are one ahead of a clean run's.
+    The truth is the unit's own RESULTs as they reached the bench, not the clean run's.
     """
     steps = ["power_on", "orientations"]
     # One orientation: the RMS's 90 % upper bound is 8 times its one error (chi-square with
     # one degree of freedom), so the RMS limit is 8 times that of the longer plans.
-    limits = {**LIMITS, "azimuth_rms_deg": 8 * LIMITS["azimuth_rms_deg"]}
+    # The time to first north runs from the coil's switching to the RESULT's arrival, so it
+    # carries the RESULT's way through the cable: up to 0.35 s, 350 instrument seconds at
+    # this time scale, beside the unit's 166.5 s.
+    limits = {
+        **LIMITS,
+        "azimuth_rms_deg": 8 * LIMITS["azimuth_rms_deg"],
+        "time_to_first_north_s": 600.0,
+    }
     plan = write_plan(tmp_path / "one.toml", [{"azimuth_deg": 0}], steps=steps, limits=limits)
     late = LineFaults(delay_s=0.25, jitter_s=0.1)
     code, report, run_dir, _ = run_bench(

@@ -1,8 +1,9 @@
 """A unit that reboots by itself, the reboot landing in every phase of the power-on sequence
 and of re-establishing the unit after an earlier reboot (ICD A.5).
 
-The emulator starts unpowered, so boot 1 is the power-up through the table's coil and boot 2
-the bench's RESET; later boots are reboots the profile injects. The truth is the unit's own
+The emulator starts unpowered, so boot 1 is the power-up through the table's coil (the bench
+sends no RESET to a unit it has just powered); later boots are reboots the profile injects,
+and the bench's RESET when a reboot cut its power-on short. The truth is the unit's own
 traffic in the capture: its HELLOs say which boots the bench saw, its MEASURE commands and
 RESULT events say which measurements were made, and the plan how many must be in the report.
 """
@@ -36,8 +37,8 @@ pytestmark = pytest.mark.e2e
 
 QUICK = tomllib.loads((FIXTURES / "plans" / "quick.toml").read_text(encoding="utf-8"))
 # The first reboot of the runs that have two: right after the unit accepted the second
-# orientation's MEASURE (boot 2's first MEASURE is the first orientation's).
-MID_RUN = {"boot": 2, "after_command": "MEASURE", "nth": 2}
+# orientation's MEASURE (boot 1's first MEASURE is the first orientation's).
+MID_RUN = {"boot": 1, "after_command": "MEASURE", "nth": 2}
 # A run's first north at time scale 1000 comes late by the host's scheduling on a loaded
 # machine (20 ms are 20 instrument seconds); the power-on is not what these runs test.
 LIMITS_HERE = {**LIMITS, "time_to_first_north_s": 240.0}
@@ -47,22 +48,22 @@ BEFORE_HELLO_S, SPIN_UP_S, READY_S, AUTOMATIC_S = 0.1, 30.0, 60.0, 100.0
 
 SWEEP = {
     # During the power-on: the bench waits for the power-up's HELLO (a reboot it cannot
-    # see: the next boot's HELLO is the one it waits for), or for the RESET's boot to spin
-    # up, turn READY and measure by itself.
+    # see: the next boot's HELLO is the one it waits for), or for the power-up's boot to
+    # spin up, turn READY and measure by itself.
     "power-up-before-hello": [{"boot": 1, "at_uptime_s": BEFORE_HELLO_S}],
-    "power-on-spin-up": [{"boot": 2, "at_uptime_s": SPIN_UP_S}],
-    "power-on-ready": [{"boot": 2, "at_uptime_s": READY_S}],
-    "power-on-automatic": [{"boot": 2, "at_uptime_s": AUTOMATIC_S}],
+    "power-on-spin-up": [{"boot": 1, "at_uptime_s": SPIN_UP_S}],
+    "power-on-ready": [{"boot": 1, "at_uptime_s": READY_S}],
+    "power-on-automatic": [{"boot": 1, "at_uptime_s": AUTOMATIC_S}],
     # One reboot mid-run, landing in an orientation's GET_RAW or GET_SAMPLES.
-    "mid-run-get-raw": [{"boot": 2, "after_command": "GET_RAW", "nth": 2}],
-    "mid-run-get-samples": [{"boot": 2, "after_command": "GET_SAMPLES", "nth": 3}],
+    "mid-run-get-raw": [{"boot": 1, "after_command": "GET_RAW", "nth": 2}],
+    "mid-run-get-samples": [{"boot": 1, "after_command": "GET_SAMPLES", "nth": 3}],
     # A reboot mid-run, then another in each phase of re-establishing the unit after it.
-    "again-before-hello": [MID_RUN, {"boot": 3, "at_uptime_s": BEFORE_HELLO_S}],
-    "again-spin-up": [MID_RUN, {"boot": 3, "at_uptime_s": SPIN_UP_S}],
-    "again-ready": [MID_RUN, {"boot": 3, "at_uptime_s": READY_S}],
-    "again-automatic": [MID_RUN, {"boot": 3, "at_uptime_s": AUTOMATIC_S}],
-    "again-get-raw": [MID_RUN, {"boot": 3, "after_command": "GET_RAW"}],
-    "again-get-samples": [MID_RUN, {"boot": 3, "after_command": "GET_SAMPLES"}],
+    "again-before-hello": [MID_RUN, {"boot": 2, "at_uptime_s": BEFORE_HELLO_S}],
+    "again-spin-up": [MID_RUN, {"boot": 2, "at_uptime_s": SPIN_UP_S}],
+    "again-ready": [MID_RUN, {"boot": 2, "at_uptime_s": READY_S}],
+    "again-automatic": [MID_RUN, {"boot": 2, "at_uptime_s": AUTOMATIC_S}],
+    "again-get-raw": [MID_RUN, {"boot": 2, "after_command": "GET_RAW"}],
+    "again-get-samples": [MID_RUN, {"boot": 2, "after_command": "GET_SAMPLES"}],
 }
 
 
@@ -99,11 +100,11 @@ def run_with_reboots(
 
 
 def assert_every_boot_reported(
-    report: dict[str, Any], run_dir: Path, boots: int, resets: int = 1
+    report: dict[str, Any], run_dir: Path, boots: int, resets: int = 0
 ) -> None:
-    """Each boot the unit announced after the bench's first RESET is the report's, in order;
-    each but those of the bench's `resets` has its reboot event, and every run of reboots
-    ends in a recovery."""
+    """Each boot the unit announced (from the power-up's on) is the report's, in order;
+    each but the power-up and those of the bench's `resets` has its reboot event, and every
+    run of reboots ends in a recovery."""
     hellos = [
         decode_message(frame).boot_id
         for _, way, frame in decoded_capture(run_dir / "capture-slot0.nbcap")
@@ -111,12 +112,10 @@ def assert_every_boot_reported(
     ]
     unit = report["units"][0]
     announced = list(dict.fromkeys(hellos))
-    if unit["boot_ids"][0] != announced[0]:
-        announced = announced[1:]  # the power-up's HELLO came before the bench's RESET
     assert unit["boot_ids"] == announced
-    assert len(announced) <= boots - 1  # a reboot before its HELLO announces nothing
+    assert len(announced) <= boots  # a reboot before its HELLO announces nothing
     reboots = [e["detail"] for e in unit["events"] if e["kind"] == "reboot"]
-    assert len(reboots) == len(announced) - resets
+    assert len(reboots) == len(announced) - 1 - resets
     rebooted = {int(detail.split()[2], 16) for detail in reboots}  # "new BOOT_ID 0x... during"
     assert rebooted <= set(announced[1:])
     kinds = [e["kind"] for e in unit["events"] if e["kind"] in ("reboot", "recovered")]
@@ -170,11 +169,11 @@ def assert_only_interrupted_measurements_repeated(report: dict[str, Any], run_di
 def test_a_reboot_in_any_phase_is_recovered_from(tmp_path, phase):
     reboots = SWEEP[phase]
     report, run_dir, boots = run_with_reboots(tmp_path, reboots)
-    # The power-up, the bench's RESET, one boot for each reboot, and a RESET more when the
-    # power-on was cut short (it starts again; before the HELLO the bench saw nothing).
+    # The power-up, one boot for each reboot, and the bench's RESET when the power-on was cut
+    # short (it starts again; before the HELLO the bench saw nothing).
     again = phase.startswith("power-on")
-    assert boots == 2 + len(reboots) + again
-    assert_every_boot_reported(report, run_dir, boots, resets=1 + again)
+    assert boots == 1 + len(reboots) + again
+    assert_every_boot_reported(report, run_dir, boots, resets=again)
     kept = assert_only_interrupted_measurements_repeated(report, run_dir)
     interrupted = [m for m in report["units"][0]["measurements"] if m["attempts"] > 1]
     assert kept <= len(interrupted) == (0 if phase.startswith("power") else 1)

@@ -32,8 +32,9 @@ SIX_HEADINGS = [{"azimuth_deg": a} for a in (0, 60, 120, 180, 240, 300)]
 
 
 def commands_in_one_boot(tmp_path: Path, plan: Path) -> int:
-    """The commands a unit that never reboots receives in a run of `plan` after the bench's
-    RESET: in the capture, from the HELLO that followed the RESET to the end."""
+    """The commands a unit that never reboots receives in a run of `plan` after its boot (the
+    power-up through the coil, which the bench does not follow with a RESET): in the capture,
+    from its last HELLO to the end."""
     out = tmp_path / "steady"
     with emulator([write_profile(tmp_path / "steady.toml")], power_on=False) as handle:
         station = write_station(
@@ -78,18 +79,15 @@ def test_a_reboot_mid_run_is_noticed_recovered_from_and_reported(tmp_path):
     # The latitude was sent again after the reboot: no result used the dial's.
     assert {m["measured"]["latitude_deg"] for m in unit["measurements"]} == {STATION_LATITUDE_DEG}
 
-    # Each boot the unit announced after the bench's RESET is in the report, in order.
+    # Each boot the unit announced is in the report, in order: the power-up (the bench
+    # powered the unit, so it sends no RESET), then each reboot.
     hellos = [
         decode_message(frame).boot_id
         for _, direction, frame in decoded_capture(run_dir / "capture-slot0.nbcap")
         if direction == "rx" and frame.msg_id == Hello.MSG_ID
     ]
-    after_reset = list(dict.fromkeys(hellos))
-    if unit["boot_ids"][0] != after_reset[0]:
-        after_reset = after_reset[1:]  # the power-up's HELLO came before the bench's RESET
-    assert unit["boot_ids"] == after_reset
-    # The power-up, the bench's RESET, then each reboot: all but the power-up are reported.
-    assert len(unit["boot_ids"]) == boots - 1 >= 2
+    assert unit["boot_ids"] == list(dict.fromkeys(hellos))
+    assert len(unit["boot_ids"]) == boots >= 2
     assert unit["boot_ids"][-1] == last_boot_id
     reboots = [e for e in unit["events"] if e["kind"] == "reboot"]
     for reboot, boot_id in zip(reboots, unit["boot_ids"][1:], strict=True):
