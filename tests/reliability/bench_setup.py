@@ -45,7 +45,16 @@ HEADINGS = ({"azimuth_deg": 0}, {"azimuth_deg": 120}, {"azimuth_deg": 240})
 # 0.18 deg; the mean's 0.2 is 6 sigma of a mean of 3, the largest error's 0.4 is 7 sigma),
 # while a result given to another orientation, or computed without the unit's calibration
 # (mu + eta/2 = -0.29 deg for the good unit), still fails.
-LIMITS = {"azimuth_rms_deg": 0.4, "azimuth_mean_deg": 0.2, "azimuth_max_abs_deg": 0.4}
+# The time to first north runs from the bench's switching the coil (or its RESET) to the
+# RESULT's arrival, so at time scale 1000 the host's latencies on the way count a thousand
+# times: the good unit's 166.5 s leaves 13.5 ms of them under the ICD's 180 s, which a loaded
+# machine exceeds; the power-on's timing is not what these runs test.
+LIMITS = {
+    "azimuth_rms_deg": 0.4,
+    "azimuth_mean_deg": 0.2,
+    "azimuth_max_abs_deg": 0.4,
+    "time_to_first_north_s": 240.0,
+}
 
 
 def toml_value(value: Any) -> str:

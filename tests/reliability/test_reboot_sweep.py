@@ -39,9 +39,6 @@ QUICK = tomllib.loads((FIXTURES / "plans" / "quick.toml").read_text(encoding="ut
 # The first reboot of the runs that have two: right after the unit accepted the second
 # orientation's MEASURE (boot 1's first MEASURE is the first orientation's).
 MID_RUN = {"boot": 1, "after_command": "MEASURE", "nth": 2}
-# A run's first north at time scale 1000 comes late by the host's scheduling on a loaded
-# machine (20 ms are 20 instrument seconds); the power-on is not what these runs test.
-LIMITS_HERE = {**LIMITS, "time_to_first_north_s": 240.0}
 # The good unit's A.5 timings (fixtures/units/good.toml): HELLO at 0.2 s, SPIN_UP at 10 s,
 # READY and the automatic measurement at 60 s, its RESULT at 166.5 s.
 BEFORE_HELLO_S, SPIN_UP_S, READY_S, AUTOMATIC_S = 0.1, 30.0, 60.0, 100.0
@@ -77,7 +74,7 @@ def run_with_reboots(
         QUICK["orientations"],
         sample_s=QUICK["sample_s"],
         steps=QUICK["steps"],
-        limits=LIMITS_HERE,
+        limits=LIMITS,
         after_reboot=after_reboot,
     )
     profile = write_profile(tmp_path / "unit.toml", faults={"reboots": reboots})
