@@ -44,8 +44,7 @@ from typing import Any
 import numpy as np
 
 from bench.calibration import ChannelSigmas
-from bench.characterization import INDEXING_S
-from bench.sensor_noise import rrw_per_sqrt_s, window_difference_variance
+from bench.sensor_noise import INDEXING_S, rrw_per_sqrt_s, window_difference_variance
 from protocol.messages import SENSOR_CHANNELS
 
 # ICD part B: IN_POSITION holds every axis within this of its target.

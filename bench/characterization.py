@@ -44,7 +44,12 @@ from numpy.typing import NDArray
 from scipy.optimize import nnls
 
 from bench import model
-from bench.sensor_noise import BIAS_INSTABILITY_FACTOR, SECONDS_PER_HOUR, window_difference_variance
+from bench.sensor_noise import (
+    BIAS_INSTABILITY_FACTOR,
+    INDEXING_S,
+    SECONDS_PER_HOUR,
+    drift_change_sigma_dph,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -60,8 +65,6 @@ GYROS = ("gyro_x", "gyro_y")
 CONFIDENCE = math.erf(1 / math.sqrt(2))
 # Noise exponents alpha of the frequency PSD for Greenhall's edf: white, flicker, random walk.
 _ALPHAS = (0, -1, -2)
-# ICD A.5: the indexer turns the cluster in 6 s between the two windows of a measurement.
-INDEXING_S = 6.0
 _FIT_ITERATIONS = 5
 # A record shorter than this has no Allan variance worth pooling (tau = 1 needs 3 samples).
 MIN_RECORD = 3
@@ -301,11 +304,11 @@ def azimuth_floor(
     """The azimuth 1-sigma at level the gyros' measured noise predicts for a measurement of
     `sample_s` per position: the ARW term ARW / (We cos(lat) sqrt(2 sample_s)) of the model,
     and the bias instability's, from the change of the flicker between the two windows
-    (`sensor_noise.window_difference_variance`, half of it in each half-difference)."""
+    (`sensor_noise.drift_change_sigma_dph`, half of it in each half-difference)."""
     arw = math.sqrt(np.mean([channels[g]["arw_dpsh"] ** 2 for g in GYROS]))
     bias = math.sqrt(np.mean([channels[g]["bias_instability_dph"] ** 2 for g in GYROS]))
     arw_deg = float(model.noise_floor_deg(latitude_deg, arw, 2 * sample_s))
-    drift_dph = math.sqrt(window_difference_variance(sample_s, sample_s + INDEXING_S, bias)) / 2
+    drift_dph = drift_change_sigma_dph(sample_s, INDEXING_S, bias_instability=bias) / 2
     per_rate = math.degrees(1.0) / (model.EARTH_RATE_DPH * math.cos(math.radians(latitude_deg)))
     bias_deg = drift_dph * per_rate
     return {

@@ -34,6 +34,8 @@ BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 CORRELATION_SPACING = math.sqrt(10.0)
 CORRELATION_TIMES_S = CORRELATION_SPACING ** np.arange(10, dtype=np.float64)
 SECONDS_PER_HOUR = 3600.0
+# ICD A.5: the indexer turns the cluster in 6 s between the two windows of a measurement.
+INDEXING_S = 6.0
 
 
 def gauss_markov_variance(bias_instability: float) -> float:
@@ -99,6 +101,22 @@ def window_difference_variance(
         covariance = q2 * math.exp(-gap / t) * (math.exp(x) + math.exp(-x) - 2) / x**2
         total += 2 * (mean_variance - covariance)
     return total
+
+
+def drift_change_sigma_dph(
+    sample_s: float,
+    indexing_s: float,
+    random_change_dph: float = 0.0,
+    bias_instability: float = 0.0,
+    rrw_per_sqrt_s: float = 0.0,
+) -> float:
+    """1-sigma of the change of a gyro's drift between a measurement's two index positions
+    (windows of `sample_s`, `indexing_s` apart): a profile's random drift change and what its
+    slow noise leaves between the windows, independent, so in quadrature."""
+    slow = window_difference_variance(
+        sample_s, sample_s + indexing_s, bias_instability, rrw_per_sqrt_s
+    )
+    return math.sqrt(random_change_dph**2 + slow)
 
 
 class SlowNoise:
