@@ -44,7 +44,12 @@ from numpy.typing import NDArray
 from scipy.optimize import nnls
 
 from bench import model
-from bench.sensor_noise import BIAS_INSTABILITY_FACTOR, SECONDS_PER_HOUR, drift_change_sigma_dph
+from bench.sensor_noise import (
+    BIAS_INSTABILITY_FACTOR,
+    INDEXING_S,
+    SECONDS_PER_HOUR,
+    drift_change_sigma_dph,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -60,8 +65,6 @@ GYROS = ("gyro_x", "gyro_y")
 CONFIDENCE = math.erf(1 / math.sqrt(2))
 # Noise exponents alpha of the frequency PSD for Greenhall's edf: white, flicker, random walk.
 _ALPHAS = (0, -1, -2)
-# ICD A.5: the indexer turns the cluster in 6 s between the two windows of a measurement.
-INDEXING_S = 6.0
 _FIT_ITERATIONS = 5
 # A record shorter than this has no Allan variance worth pooling (tau = 1 needs 3 samples).
 MIN_RECORD = 3

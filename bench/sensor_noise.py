@@ -34,6 +34,8 @@ BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 CORRELATION_SPACING = math.sqrt(10.0)
 CORRELATION_TIMES_S = CORRELATION_SPACING ** np.arange(10, dtype=np.float64)
 SECONDS_PER_HOUR = 3600.0
+# ICD A.5: the indexer turns the cluster in 6 s between the two windows of a measurement.
+INDEXING_S = 6.0
 
 
 def gauss_markov_variance(bias_instability: float) -> float:

@@ -23,9 +23,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench import model, sensor_noise
 
-# ICD A.5: the mechanism indexes for 6 s between the two sampling windows.
-INDEXING_S = 6.0
-
 FloatArray = NDArray[np.floating[Any]]
 
 
@@ -111,7 +108,7 @@ class HeadingDependentModel:
         # one window to the other) leaves -d/2 in each half-difference rate.
         change_dph = sensor_noise.drift_change_sigma_dph(
             sample_s,
-            INDEXING_S,
+            sensor_noise.INDEXING_S,
             spread.drift_change_dph,
             spread.bias_instability_dph,
             sensor_noise.rrw_per_sqrt_s(spread.rrw_dphph),

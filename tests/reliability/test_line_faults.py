@@ -183,18 +183,20 @@ def test_a_long_slow_cable_is_waited_for(tmp_path):
     arrive; one is taken, the other matches nothing (as does RESET's late reply, which the
     bench stops waiting for: the HELLO is its answer).
 
-    The truth is the unit's own RESULTs as they reached the bench, not the clean run's: the
-    power-up boot finishes its automatic measurement before its HELLO is through the cable,
-    so this run's result ids (and with them the noise drawn) are one ahead of a clean run's.
+    The truth is the unit's own RESULTs as they reached the bench, not the clean run's.
     """
     steps = ["power_on", "orientations"]
     # Two orientations (one cannot prove a mean: it shows no spread). The RMS's 90 % upper
     # bound is then 3.1 times the RMS and the mean's |mean| + 2.2 s, so the RMS and mean
     # limits are 8 times those of the longer plans (a good unit meets them with certainty).
+    # The time to first north runs from the coil's switching to the RESULT's arrival, so it
+    # carries the RESULT's way through the cable: up to 0.35 s, 350 instrument seconds at
+    # this time scale, beside the unit's 166.5 s.
     limits = {
         **LIMITS,
         "azimuth_rms_deg": 8 * LIMITS["azimuth_rms_deg"],
         "azimuth_mean_deg": 8 * LIMITS["azimuth_mean_deg"],
+        "time_to_first_north_s": 600.0,
     }
     two = [{"azimuth_deg": 0}, {"azimuth_deg": 180}]
     plan = write_plan(tmp_path / "two.toml", two, steps=steps, limits=limits)
