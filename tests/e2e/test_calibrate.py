@@ -16,6 +16,7 @@ import json
 import math
 import struct
 import tomllib
+import xml.etree.ElementTree as ET
 import zlib
 from pathlib import Path
 
@@ -141,6 +142,14 @@ def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_pat
     # The data run itself failed acceptance (uncalibrated): its report keeps that, labelled.
     (before,) = [r for r in run_reports(tmp_path / "reports") if r["command"] == "calibrate"]
     assert before["verdict"] == "fail"
+    data_run = next((tmp_path / "reports").glob(f"*/{before['run_id']}"))
+    assert "calibration data run" in (data_run / "report.html").read_text(encoding="utf-8")
+    # CI reads junit.xml: the data run's checks are there, labelled, and fail nothing.
+    junit = ET.parse(data_run / "junit.xml").getroot()
+    suites = list(junit.iter("testsuite"))
+    assert suites and all("calibration data run" in suite.get("name") for suite in suites)
+    assert (junit.get("failures"), junit.get("errors")) == ("0", "0")
+    assert junit.get("skipped") == junit.get("tests")
     console = capsys.readouterr().out.splitlines()
     assert any(line.startswith("data run:") for line in console)
     shown = [line.split()[:2] for line in console if line.startswith("  pass ")]
