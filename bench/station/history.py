@@ -13,7 +13,9 @@ from bench.errors import BenchError
 from bench.station.files import RUN_ID
 
 HISTORY_ROWS = 50
-PASSED = ("pass", "marginal")
+# A unit not proven within its limits (`marginal`) did not pass: the guarded rule accepts
+# only what it proves.
+PASSED = ("pass",)
 
 
 def history(db_url: str | Path, serial: str | None = None) -> list[dict[str, Any]] | None:

@@ -13,15 +13,12 @@ from markupsafe import Markup
 
 from bench.report.html import plot_row
 from bench.report.svg import BandPoint, band_scatter
+from bench.run.checks import shown_verdict
 from bench.station.runs import FollowedRun, open_prompt
 
-# A verdict the unit got, and the word and colour the page shows it in.
-VERDICT_WORDS = {
-    "pass": "PASS",
-    "marginal": "MARGINAL",
-    "fail": "FAIL",
-    "error": "ERROR",
-}
+# A verdict the unit got, and the word the page shows it in (the console's and the report's:
+# `marginal` is NOT PROVEN, not accepted under the guarded rule).
+VERDICT_WORDS = {v: shown_verdict(v) for v in ("pass", "marginal", "fail", "error")}
 NOT_PASSED = ("fail", "error", "marginal")
 
 

@@ -37,12 +37,14 @@ def wire(frame: Frame) -> bytes:
     return icd_frame(frame.flags, frame.msg_id, frame.seq, frame.ref, frame.payload)
 
 
-# Garbage that looks like the start of something: SYNC halves, SYNC + VER, cut frames.
+# Garbage that looks like the start of something: SYNC halves, SYNC + VER, cut frames. A cut
+# frame keeps at most its header and payload: cut inside its CRC, the next random piece could
+# supply the missing byte and make it a valid frame, which the decoder rightly accepts.
 garbage_pieces = st.one_of(
     st.binary(max_size=10),
     st.sampled_from([b"\xa5", b"\x5a", b"\xa5\x5a", b"\xa5\x5a\x01", b"\xa5\x5a\x01\x01\x07"]),
     st.builds(
-        lambda length, cut: icd_frame(0x01, 0x0007, 9, 9, bytes(length))[: min(cut, 17 + length)],
+        lambda length, cut: icd_frame(0x01, 0x0007, 9, 9, bytes(length))[: min(cut, 14 + length)],
         st.integers(0, 40),
         st.integers(1, 30),
     ),

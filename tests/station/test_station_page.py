@@ -30,7 +30,7 @@ except ImportError:  # CI installs it (the test extras): there a missing one fai
     pytest.skip("playwright is not installed (pip install '.[test]')", allow_module_level=True)
 
 pytestmark = pytest.mark.e2e
-PASSED = re.compile("PASS|MARGINAL")
+PASSED = re.compile("PASS|NOT PROVEN")
 
 
 def slot_status(page, slot: int = 0):
@@ -168,7 +168,7 @@ def test_four_slots_get_four_verdicts(tmp_path, page, screenshots):
         page.goto(station.url)
         page.get_by_role("button", name="Start").click()
         # A good unit passes; on five orientations its RMS's confidence bound may fall just
-        # over the limit (MARGINAL), which is a pass on its estimate.
+        # over the limit (NOT PROVEN): never FAIL, as the drifty and bad-index units do.
         for slot, word in enumerate((PASSED, "FAIL", "FAIL", PASSED)):
             verdict = slot_status(page, slot).locator(".verdict")
             expect(verdict).to_have_text(word, timeout=120_000)
