@@ -75,7 +75,10 @@ class DatabaseWriter(RunObserver):
 
 
 class ConsoleProgress(RunObserver):
-    """A progress bar with the time left, one tick per measurement of every unit."""
+    """A progress bar with the time left, one tick per measurement of every unit.
+
+    Its total is the plan's whole list: a sequential plan may decide sooner, so until then the
+    time left is an upper bound, and a run that ended complete ends the bar at 100 %."""
 
     def __init__(self, total: int):
         from tqdm import tqdm
@@ -89,6 +92,9 @@ class ConsoleProgress(RunObserver):
         self.bar.update(1)
 
     def run_finished(self, report: Record) -> None:
+        if report.get("complete") and self.bar.n < (self.bar.total or 0):
+            self.bar.total = self.bar.n  # decided early: every measurement it needed is done
+            self.bar.refresh()
         self.bar.close()
 
 
