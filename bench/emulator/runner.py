@@ -18,6 +18,7 @@ from typing import Literal, TypeVar
 import numpy as np
 
 from bench.config.table_map import TableMap, load_table_map
+from bench.defaults import FIXTURES
 from bench.emulator.clock import InstrumentClock
 from bench.emulator.modbus_server import TableServer, start_table_server
 from bench.emulator.profile import UnitProfile, load_profile
@@ -27,9 +28,8 @@ from bench.errors import BadInput
 from protocol.closing import Closing
 from protocol.messages import SERIAL_SIZE
 
-_FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
-DEFAULT_TABLE_MAP = _FIXTURES / "tables" / "default.toml"
-DEFAULT_PROFILE = _FIXTURES / "units" / "good.toml"
+DEFAULT_TABLE_MAP = FIXTURES / "tables" / "default.toml"
+DEFAULT_PROFILE = FIXTURES / "units" / "good.toml"
 DEFAULT_LATITUDE_DEG = 31.2
 START_TIMEOUT_S = 10.0
 

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from bench.defaults import FIXTURES
 from bench.drivers.northfinder import RECONNECT_WINDOW_S
 from bench.errors import BadInput
 from bench.recording import MODES
@@ -14,7 +15,6 @@ from bench.run.outputs import checks_table
 from bench.run.session import Bench, RunOptions, run_session
 from bench.run.signals import stop_signals_raise
 
-FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
 DEFAULT_PLAN = FIXTURES / "plans" / "acceptance.toml"
 EMULATOR_STATION = FIXTURES / "stations" / "emulator.toml"
 MAX_RECONNECT_S = 3600.0
