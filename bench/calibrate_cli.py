@@ -24,8 +24,8 @@ from typing import Any
 from bench import calibration as cal
 from bench import calibration_noise
 from bench.calibration_checks import CalibrationOutcome, StoredCalibration, calibration_checks
-from bench.drivers.northfinder import CalibrationNotStored, NorthFinder, UnitRefused
 from bench.errors import BadInput, RunAborted
+from bench.instruments import CalibrationNotStored, NorthFinderInstrument, UnitRefused
 from bench.model import UnitParams
 from bench.run import checks as c
 from bench.run import evaluate
@@ -88,7 +88,7 @@ def observations(
     ]
 
 
-def store(driver: NorthFinder, eta_deg: float, mu_deg: float) -> StoredCalibration:
+def store(driver: NorthFinderInstrument, eta_deg: float, mu_deg: float) -> StoredCalibration:
     """SET_CAL and GET_CAL; a refusal or a read-back that differs is for the write check to
     judge (exit 1), not the end of the run: the estimate is kept either way."""
     expected = calibration_crc(eta_deg, mu_deg)

@@ -25,12 +25,23 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, NoReturn
+from typing import Any, NoReturn
 
 from bench.drivers.port import PortOpener, fresh_capture_path
-from bench.errors import RunAborted
+from bench.instruments import (
+    AutomaticPolicy,
+    CalibrationNotStored,
+    MeasurementOutcome,
+    Notify,
+    PortReopened,
+    PowerCame,
+    PowerOnOutcome,
+    StateCallback,
+    UnitLost,
+    UnitRebooted,
+    UnitRefused,
+)
 from protocol import messages as m
 from protocol.capture import CaptureWriter
 from protocol.link import EventRecord, Link, LinkClosed, LinkError, LinkTimeout, NakError
@@ -62,81 +73,6 @@ LATITUDE_STATES = frozenset({m.State.BOOT, m.State.SPIN_UP, m.State.READY})
 NOT_NOW = frozenset({m.NakCode.BUSY, m.NakCode.NOT_READY})
 # A command refused "not now" is sent again after READY, this many times in all.
 NOT_NOW_SENDS = 3
-
-AutomaticPolicy = Literal["wait", "abort"]
-"""What to do with the measurement a unit with capability b0 starts by itself after a boot:
-wait for its RESULT, or ABORT it."""
-
-Notify = Callable[[str, str], None]
-StateCallback = Callable[[str, int], None]
-
-
-class UnitLost(RunAborted):
-    """The unit stopped answering or its port went away for good."""
-
-
-class UnitRefused(NakError, RunAborted):
-    """A NAK the operation cannot live with; still a NakError for callers that expect one."""
-
-    def __init__(self, url: str, refusal: NakError):
-        super().__init__(refusal.nak, refusal.command)
-        self.args = (f"{url}: {refusal}",)
-
-
-class CalibrationNotStored(RunAborted):
-    """SET_CAL or GET_CAL answered other values than were written; `reply` holds its fields."""
-
-    def __init__(self, message: str, reply: dict[str, Any]):
-        super().__init__(message)
-        self.reply = reply
-
-
-class OperationLost(RunAborted):
-    """The operation under way was lost; `NorthFinder.reestablish` and a repeat recover it.
-    Left unhandled it ends the run like any RunAborted (exit 3)."""
-
-
-class UnitRebooted(OperationLost):
-    """A new BOOT_ID appeared: whatever the unit was doing, and its latitude, are gone."""
-
-    def __init__(self, boot_id: int):
-        super().__init__(f"unit rebooted (BOOT_ID {boot_id:#010x})")
-        self.boot_id = boot_id
-
-
-class PortReopened(OperationLost):
-    """The link died (port closed, or the unit fell silent) and was re-established."""
-
-    def __init__(self, url: str, reason: str, downtime_s: float):
-        super().__init__(f"{url}: {reason}; link back after {downtime_s:.2f} s")
-        self.reason = reason
-        self.downtime_s = downtime_s
-
-
-@dataclass(frozen=True)
-class PowerCame:
-    """The bench switched a unit's power on: its link's event cursor from just before, and
-    the instant it did (host monotonic seconds), from which its time to first north runs."""
-
-    cursor: int
-    at: float
-
-
-@dataclass
-class PowerOnOutcome:
-    hello: m.Hello
-    info: m.Info
-    self_test: dict[str, Any] | None
-    auto_result: dict[str, Any] | None
-    time_to_first_north_s: float | None
-
-
-@dataclass
-class MeasurementOutcome:
-    result: dict[str, Any]
-    raw: list[dict[str, Any]] | None
-    calibration: dict[str, Any] | None
-    samples: list[list[dict[str, Any]]] = field(default_factory=list)
 
 
 def self_test_dict(report: m.SelfTestReport) -> dict[str, Any]:
@@ -349,6 +285,9 @@ class NorthFinder:
             raise UnitRebooted(current)
 
     # ------------------------------------------------------------------ operations
+
+    def event_cursor(self) -> int:
+        return self.link.event_cursor()
 
     def identify(self) -> m.Info:
         info = self._exchange(m.GetInfo()).reply

@@ -33,7 +33,8 @@ from bench.config.table_map import (
     short_way,
     wrap_azimuth,
 )
-from bench.errors import BadInput, RunAborted
+from bench.errors import BadInput
+from bench.instruments import TableError
 from protocol.closing import Closing
 
 __all__ = ["RateTable", "TableAttitude", "TableError", "TableStatus"]
@@ -57,10 +58,6 @@ MIN_POLL_WALL_S = 0.002
 MOVE_MARGIN_S = 10.0
 # Round trips do not speed up with the time scale: every wait gets this much wall time more.
 WALL_ALLOWANCE_S = 0.1
-
-
-class TableError(RunAborted):
-    """The table faulted, refused, timed out or could not be reached (exit code 3)."""
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from bench.config.station import Station
-from bench.drivers.northfinder import UnitLost
 from bench.errors import BadInput, RunAborted
+from bench.instruments import UnitLost
 from bench.run.observer import RunObserver
 from bench.run.sequencer import Sequencer
 from bench.safe_names import printable

@@ -23,17 +23,18 @@ from bench import model
 from bench.config.plan import UNIT_DEFAULT_SAMPLE_S
 from bench.config.table_map import short_way
 from bench.decision.sequential import SequentialDesign
-from bench.drivers.northfinder import (
+from bench.errors import RunAborted
+from bench.instruments import (
     MeasurementOutcome,
-    NorthFinder,
+    NorthFinderInstrument,
     OperationLost,
     PortReopened,
     PowerCame,
+    RateTableInstrument,
+    TableError,
     UnitLost,
     UnitRebooted,
 )
-from bench.drivers.ratetable import RateTable, TableError
-from bench.errors import RunAborted
 from bench.run import acceptance, evaluate
 from bench.run.checks import Check, verdict
 from bench.run.journal import JournaledState
@@ -68,7 +69,7 @@ class UnitSession:
     """One unit on the table: its driver and where it sits."""
 
     slot: int
-    driver: NorthFinder
+    driver: NorthFinderInstrument
     geometry: evaluate.Geometry
 
 
@@ -94,7 +95,7 @@ class Sequencer:
         self,
         *,
         plan: Any,
-        table: RateTable,
+        table: RateTableInstrument,
         sessions: Sequence[UnitSession],
         facts: JournaledState,
         observer: RunObserver,
@@ -204,7 +205,7 @@ class Sequencer:
         nothing until its HELLO."""
         off = [s for s in self.sessions if not self.table.unit_power(s.slot)]
         at = time.monotonic()
-        booting = {s.slot: PowerCame(s.driver.link.event_cursor(), at) for s in off}
+        booting = {s.slot: PowerCame(s.driver.event_cursor(), at) for s in off}
         self.table.set_unit_power(True)
         return booting
 

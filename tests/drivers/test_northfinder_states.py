@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from bench.drivers.northfinder import LATITUDE_STATES, NorthFinder, UnitRebooted
+from bench.drivers.northfinder import LATITUDE_STATES, NorthFinder
+from bench.instruments import UnitRebooted
 from protocol import messages as m
 from tests.drivers.fake_unit import (
     INDEXING_S,

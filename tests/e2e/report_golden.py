@@ -27,6 +27,9 @@ HOST_KEYS = {"run_id", "started", "finished", "wall_s", "t_wall_s", "path", "map
 HOST_HEADER = {"bench"}  # version and commit of the code that ran
 # The time to first north is the host's interval times the time scale (docs/ARCHITECTURE.md).
 HOST_TIMED = {"time_to_first_north_s"}
+# The unit's progress events come at its own pace, and the driver asks STATUS while it waits:
+# how many of either fall in a run depends on the host's speed. Errors and NAKs do not.
+LINK_TRAFFIC = {"commands", "events", "bytes_tx", "bytes_rx"}
 
 
 def _blank(value: Any) -> Any:
@@ -46,6 +49,9 @@ def normalized(report: dict[str, Any]) -> dict[str, Any]:
     """The report with host-dependent values blanked (keys kept, so a lost key still shows)."""
     out = _blank({key: value for key, value in report.items() if key not in HOST_HEADER})
     for unit in out["units"]:
+        for key in LINK_TRAFFIC:
+            unit["link"][key] = TIMED
+        unit["link"]["decoder"]["frames"] = TIMED
         for check in unit["checks"]:
             if check["name"] in HOST_TIMED:
                 check["value"] = TIMED

@@ -16,10 +16,11 @@ import pytest
 from pymodbus.client import ModbusTcpClient
 
 from bench.config.table_map import TableMap
-from bench.drivers.ratetable import RateTable, TableError
+from bench.drivers.ratetable import RateTable
 from bench.emulator.clock import InstrumentClock
 from bench.emulator.table import TableSimulator
 from bench.errors import BadInput
+from bench.instruments import TableError
 
 pytestmark = pytest.mark.e2e
 
