@@ -23,7 +23,18 @@ SEED = "0"  # make run's
 TIMED = "<host-timed>"
 
 # Keys whose values are the host's clock, its ports or the files' places, wherever they are.
-HOST_KEYS = {"run_id", "started", "finished", "wall_s", "t_wall_s", "path", "map", "url", "port"}
+HOST_KEYS = {
+    "run_id",
+    "started",
+    "finished",
+    "wall_s",
+    "t_wall_s",
+    "path",
+    "map",
+    "url",
+    "port",
+    "profiles",
+}
 HOST_HEADER = {"bench"}  # version and commit of the code that ran
 # The time to first north is the host's interval times the time scale (docs/ARCHITECTURE.md).
 HOST_TIMED = {"time_to_first_north_s"}
