@@ -1,0 +1,79 @@
+"""The motion and tilt alarm steps, and several units on one table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bench.fakes import UnitConfig
+from tests.procedure import harness as h
+
+
+def test_motion_is_flagged_while_the_table_turns_and_the_table_is_stopped(run_dir: Path):
+    rig = h.run_plan(run_dir, h.plan())
+    report = rig.report()
+    motion = [m for m in h.unit_report(report)["measurements"] if m["step"] == "motion"]
+    assert len(motion) == 1
+    assert (
+        "MOTION" in motion[0]["measured"]["flags"] and motion[0]["measured"]["azimuth_deg"] is None
+    )
+    assert h.check(report, "motion_detected")["outcome"] == "pass"
+    assert rig.table.rate_dps is None  # STOP after the motion check
+
+
+def test_the_tilt_alarm_is_flagged_beyond_fifteen_degrees(run_dir: Path):
+    rig = h.run_plan(run_dir, h.plan())
+    report = rig.report()
+    alarm = [m for m in h.unit_report(report)["measurements"] if m["step"] == "tilt_alarm"]
+    assert [m["orientation"]["pitch_deg"] for m in alarm] == [20.0]
+    assert "TILT_EXCEEDED" in alarm[0]["measured"]["flags"]
+    assert h.check(report, "tilt_alarm")["outcome"] == "pass"
+
+
+def test_a_tilt_alarm_below_the_limit_is_not_raised(run_dir: Path):
+    # The plan's section must ask beyond 15 deg; at 20 deg but a table that stops at 12 the
+    # unit (ICD A.5) sees 12 and gives a VALID result: the check fails.
+    rig = h.build(run_dir, h.plan())
+    rig.table.move_to = _clamped(rig.table.move_to, 12.0)  # type: ignore[method-assign]
+    report = h.run(rig)
+    assert h.check(report, "tilt_alarm")["outcome"] == "fail"
+
+
+def _clamped(move_to, limit_deg: float):
+    def move(azimuth: float, pitch: float = 0.0, roll: float = 0.0, timeout_s=None):
+        return move_to(azimuth, max(-limit_deg, min(limit_deg, pitch)), roll, timeout_s)
+
+    return move
+
+
+def test_two_units_on_one_table_each_judged_against_its_own_slot(run_dir: Path):
+    units = (UnitConfig(serial="A-1", seed=1), UnitConfig(serial="B-2", seed=2))
+    rig = h.run_plan(run_dir, h.plan(), *units, slot_offsets_deg=[0.0, 90.0])
+    report = rig.report()
+    assert report["verdict"] == "pass"
+    first, second = h.orientation_records(report, 0), h.orientation_records(report, 1)
+    assert [r["orientation"] for r in first] == [r["orientation"] for r in second]
+    for a, b in zip(first, second, strict=True):
+        # The second unit sits turned by 90 deg on the platform: its truth is 90 deg on.
+        assert abs((b["truth"]["azimuth_deg"] - a["truth"]["azimuth_deg"]) % 360 - 90) < 1e-9
+        gap = b["measured"]["azimuth_deg"] - b["truth"]["azimuth_deg"]
+        assert abs((gap + 180) % 360 - 180) < 0.2
+    # The table moved once per orientation (both units measured there together), plus the
+    # tilt alarm's move.
+    assert len(rig.table.moves) == len(first) + 1
+    assert [u["serial"] for u in report["units"]] == ["A-1", "B-2"]
+
+
+def test_a_bad_unit_beside_a_good_one_fails_alone(run_dir: Path):
+    units = (UnitConfig(serial="GOOD", seed=1), UnitConfig(serial="OFF", azimuth_bias_deg=0.25))
+    report = h.run_plan(run_dir, h.plan(), *units, slot_offsets_deg=[0.0, 180.0]).report()
+    assert [u["verdict"] for u in report["units"]] == ["pass", "fail"]
+    assert report["verdict"] == "fail"
+
+
+def test_a_unit_with_a_failed_self_test_leaves_the_other_measuring(run_dir: Path):
+    units = (UnitConfig(serial="OK", seed=1), UnitConfig(serial="BAD", self_test_faults=("SPIN",)))
+    rig = h.run_plan(run_dir, h.plan(), *units)
+    report = rig.report()
+    assert [u["verdict"] for u in report["units"]] == ["pass", "fail"]
+    assert rig.units[1].calls["measure"] == 0
+    assert len(h.orientation_records(report, 0)) == len(h.LEVEL_HEADINGS)
