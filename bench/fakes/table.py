@@ -18,12 +18,14 @@ CREEP_DEG = 0.01
 class TableConfig:
     """`fail_at_move`: the move (1, 2, ...) that faults with TableError; `creep_at_moves`:
     moves after which the table turns by CREEP_DEG during the measurement made there;
-    `axes`: the axes the table has (one without pitch and roll cannot tilt)."""
+    `axes`: the axes the table has (one without pitch and roll cannot tilt);
+    `tilt_stops_at_deg`: pitch and roll stop short there (and read back where they stopped)."""
 
     fail_at_move: int | None = None
     creep_at_moves: frozenset[int] = frozenset()
     axes: tuple[str, ...] = ("azimuth", "pitch", "roll")
     power_control: bool = False
+    tilt_stops_at_deg: float | None = None
 
 
 @dataclass
@@ -61,12 +63,16 @@ class FakeRateTable:
             raise TableError(f"{self.url}: fault at move {self.config.fail_at_move} (scripted)")
         target = TableAttitude(
             wrap_azimuth(azimuth),
-            pitch if self.has_axis("pitch") else 0.0,
-            roll if self.has_axis("roll") else 0.0,
+            self._tilt(pitch) if self.has_axis("pitch") else 0.0,
+            self._tilt(roll) if self.has_axis("roll") else 0.0,
         )
         self.moves.append(target)
         self.attitude = target
         return target
+
+    def _tilt(self, angle_deg: float) -> float:
+        stop = self.config.tilt_stops_at_deg
+        return angle_deg if stop is None else max(-stop, min(stop, angle_deg))
 
     def start_rate(self, rate_dps: float) -> None:
         self.rate_dps = rate_dps

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench.fakes import UnitConfig
+from bench.fakes import TableConfig, UnitConfig
 from tests.procedure import harness as h
 
 
@@ -29,20 +29,14 @@ def test_the_tilt_alarm_is_flagged_beyond_fifteen_degrees(run_dir: Path):
     assert h.check(report, "tilt_alarm")["outcome"] == "pass"
 
 
-def test_a_tilt_alarm_below_the_limit_is_not_raised(run_dir: Path):
-    # The plan's section must ask beyond 15 deg; at 20 deg but a table that stops at 12 the
-    # unit (ICD A.5) sees 12 and gives a VALID result: the check fails.
-    rig = h.build(run_dir, h.plan())
-    rig.table.move_to = _clamped(rig.table.move_to, 12.0)  # type: ignore[method-assign]
-    report = h.run(rig)
+def test_a_tilt_alarm_not_raised_fails(run_dir: Path):
+    # A table whose tilt stops at 12 deg: the unit (ICD A.5: valid up to 15 deg) sees 12,
+    # not the plan's 20, and gives a VALID result, so the alarm was not shown.
+    table = TableConfig(tilt_stops_at_deg=12.0)
+    report = h.run_plan(run_dir, h.plan(), table=table).report()
+    alarm = [m for m in h.unit_report(report)["measurements"] if m["step"] == "tilt_alarm"]
+    assert "VALID" in alarm[0]["measured"]["flags"]
     assert h.check(report, "tilt_alarm")["outcome"] == "fail"
-
-
-def _clamped(move_to, limit_deg: float):
-    def move(azimuth: float, pitch: float = 0.0, roll: float = 0.0, timeout_s=None):
-        return move_to(azimuth, max(-limit_deg, min(limit_deg, pitch)), roll, timeout_s)
-
-    return move
 
 
 def test_two_units_on_one_table_each_judged_against_its_own_slot(run_dir: Path):
