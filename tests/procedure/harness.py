@@ -216,5 +216,12 @@ def orientation_records(report: dict[str, Any], slot: int = 0) -> list[dict[str,
     return [m for m in unit_report(report, slot)["measurements"] if m["step"] == "orientation"]
 
 
+def place(record: dict[str, Any]) -> tuple[str, tuple[float, ...], int]:
+    """Where a measurement was made: its step, the commanded angles and the repeat (the
+    report's documented fields; the plans here have no orientation twice)."""
+    angles = record["orientation"]
+    return record["step"], tuple(angles[key] for key in sorted(angles)), record["repeat"]
+
+
 def event_kinds(report: dict[str, Any], slot: int = 0) -> list[str]:
     return [event["kind"] for event in unit_report(report, slot)["events"]]

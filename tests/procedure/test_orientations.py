@@ -32,8 +32,8 @@ def errors(report: dict, slot: int = 0) -> list[float]:
 def at_first_invalid(report: dict) -> list[dict]:
     """The results at the orientation of the unit's first result without VALID."""
     records = h.orientation_records(report)
-    index = next(r for r in records if "VALID" not in r["measured"]["flags"])["orientation_index"]
-    return [r for r in records if r["orientation_index"] == index]
+    where = h.place(next(r for r in records if "VALID" not in r["measured"]["flags"]))
+    return [r for r in records if h.place(r) == where]
 
 
 def test_a_good_unit_passes_early(run_dir: Path):
@@ -95,7 +95,7 @@ def test_an_invalid_result_is_measured_again_and_counts_against_the_unit(run_dir
     assert "orientation 1: MOTION" in found["detail"]
     # The statistics stay complete: every orientation measured has its valid result (the
     # invalid result fails the unit at the block's look, so it is decided after the block).
-    measured = {r["orientation_index"] for r in h.orientation_records(report)}
+    measured = {h.place(r) for r in h.orientation_records(report)}
     assert len(errors(report)) == len(measured) == 4
 
 
@@ -122,8 +122,8 @@ def test_a_table_that_moved_during_a_measurement_is_measured_again(run_dir: Path
     rig = h.run_plan(run_dir, h.plan(), table=TableConfig(creep_at_moves=frozenset({2})))
     report = rig.report()
     records = h.orientation_records(report)
-    index = next(r for r in records if r.get("table_moved"))["orientation_index"]
-    there = [r for r in records if r["orientation_index"] == index]
+    where = h.place(next(r for r in records if r.get("table_moved")))
+    there = [r for r in records if h.place(r) == where]
     assert [r["table_moved"] for r in there] == [True, False]
     assert rig.table.moves[1] == rig.table.moves[2]  # the table went there again
     # Not the unit's fault: no invalid result, and the judged error is the repeat's.

@@ -30,8 +30,9 @@ def test_at_another_sample_time_the_automatic_result_does_not_count(run_dir: Pat
     # The automatic measurement runs at the unit's own 50 s (ICD A.5), not the plan's 20 s.
     rig = h.run_plan(run_dir, h.plan(sample_s=20))
     records = h.orientation_records(rig.report())
-    assert not any(r.get("automatic") for r in records)
-    assert {r["measured"]["duration_ms"] for r in records} == {2 * 20_000 + 2000}
+    assert not any(r.get("automatic") or "AUTO" in r["measured"]["flags"] for r in records)
+    # Every orientation, the motion and the tilt alarm measured on command.
+    assert rig.units[0].measurements == len(records) + 2 == len(h.LEVEL_HEADINGS) + 2
 
 
 def test_time_to_first_north_within_the_limit_passes(run_dir: Path):

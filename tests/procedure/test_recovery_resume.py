@@ -9,10 +9,6 @@ from bench.fakes import Fault, TableConfig, UnitConfig
 from tests.procedure import harness as h
 
 
-def _key(record: dict) -> tuple:
-    return record["step"], record["orientation_index"], record["repeat"]
-
-
 def test_a_reboot_during_a_measurement_is_repeated(run_dir: Path):
     unit = UnitConfig(faults=(Fault("measure", 2, "reboot", stands_in=False),))
     rig = h.run_plan(run_dir, h.plan(), unit)
@@ -24,7 +20,7 @@ def test_a_reboot_during_a_measurement_is_repeated(run_dir: Path):
     repeated = [r for r in h.orientation_records(report) if r["attempts"] == 2]
     assert len(repeated) == 1 and "AUTO" not in repeated[0]["measured"]["flags"]
     # Nothing measured twice; the lost MEASURE was sent again after the unit was set up.
-    assert Counter(map(_key, unit_report["measurements"])).most_common(1)[0][1] == 1
+    assert Counter(map(h.place, unit_report["measurements"])).most_common(1)[0][1] == 1
     assert rig.units[0].calls["reestablish"] == 1
 
 
@@ -94,12 +90,12 @@ def test_a_run_cut_by_a_table_fault_resumes_to_the_same_verdict(run_dir: Path):
     first = cut.report()
     assert first["verdict"] == "error" and "fault at move 4" in first["error"]
     assert cut.table.stops >= 1
-    before = [_key(r) for r in h.unit_report(first)["measurements"]]
+    before = [h.place(r) for r in h.unit_report(first)["measurements"]]
     assert before  # something was measured and journalled before the fault
 
     resumed = h.run_plan(run_dir, the_plan, UnitConfig(seed=6))
     report = resumed.report()
-    keys = [_key(r) for r in h.unit_report(report)["measurements"]]
+    keys = [h.place(r) for r in h.unit_report(report)["measurements"]]
     assert keys[: len(before)] == before
     assert len(keys) == len(set(keys))  # nothing measured twice
     assert resumed.units[0].calls["power_on"] == 0  # the power-on it had is kept
@@ -109,7 +105,7 @@ def test_a_run_cut_by_a_table_fault_resumes_to_the_same_verdict(run_dir: Path):
     whole = h.run_plan(run_dir / "whole", the_plan, unit).report()
     assert report["verdict"] == whole["verdict"] == "pass"
     assert report["complete"] is True
-    assert sorted(keys) == sorted(_key(r) for r in h.unit_report(whole)["measurements"])
+    assert sorted(keys) == sorted(h.place(r) for r in h.unit_report(whole)["measurements"])
 
 
 def event_texts(report: dict, kind: str) -> list[str]:
