@@ -65,6 +65,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from bench.angles import difference_deg
 from bench.distributions import chi2_ppf
 from bench.model import (
     RawMeans,
@@ -73,7 +74,6 @@ from bench.model import (
     case_frame_at_rest,
     gyro_mean_sigma_dph,
     sensor_means,
-    wrap_deg,
 )
 from protocol.messages import SENSOR_CHANNELS
 
@@ -498,7 +498,7 @@ def _tilts(data: _Stacked) -> tuple[FloatArray, FloatArray]:
 def _tilt_rule_met(tilt: FloatArray, direction: FloatArray) -> bool:
     """At least two tilts >= MIN_TILT_DEG whose directions differ by the minimum separation."""
     tilted = direction[tilt >= MIN_TILT_DEG]
-    gaps = np.abs(wrap_deg(tilted[:, None] - tilted[None, :]))
+    gaps = np.abs(difference_deg(tilted[:, None] - tilted[None, :]))
     return bool((gaps >= MIN_TILT_SEPARATION_DEG).any())
 
 

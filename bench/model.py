@@ -43,6 +43,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike, NDArray
 
+from bench.angles import difference_deg, heading_deg
+
 EARTH_RATE_RAD_S = 7.2921150e-5
 # The ICD's value in deg/h, used as written (part C: "not a rounded one").
 EARTH_RATE_DPH = 15.0410668761
@@ -277,9 +279,8 @@ def case_frame_from_raw(
 
 
 def azimuth_from_rad(psi_rad: FloatArray, ft: type[np.floating[Any]] = np.float64) -> FloatArray:
-    """Radians to degrees in [0, 360); a value that rounds to 360 becomes 0 (ICD A.6)."""
-    psi = np.mod(np.rad2deg(psi_rad), ft(360))
-    return np.where(psi >= ft(360), ft(0), psi).astype(ft)
+    """Radians to a heading in degrees, [0, 360); a value that rounds to 360 becomes 0 (ICD A.6)."""
+    return np.asarray(heading_deg(np.rad2deg(psi_rad)), dtype=ft)
 
 
 def _mended_eq9(
@@ -345,14 +346,10 @@ def solve_printed_eq9(
 # ---------------------------------------------------------------------------- error budget
 
 
-def wrap_deg(angle_deg: ArrayLike) -> FloatArray:
-    """An angle difference brought into [-180, 180)."""
-    return np.mod(np.asarray(angle_deg, dtype=np.float64) + 180.0, 360.0) - 180.0
-
-
 def azimuth_error_deg(measured_deg: ArrayLike, true_deg: ArrayLike) -> FloatArray:
-    """Measured minus true azimuth, the short way round: [-180, 180)."""
-    return wrap_deg(np.asarray(measured_deg) - np.asarray(true_deg))
+    """Measured minus true azimuth, the short way round: (-180, 180] (bench.angles)."""
+    difference = np.asarray(measured_deg) - np.asarray(true_deg)
+    return difference_deg(difference.astype(np.float64))
 
 
 def drift_sensitivity(
@@ -501,7 +498,7 @@ def error_budget(
 ) -> Budget:
     """Predicted azimuth error (measured minus true) of a unit at this attitude and latitude.
 
-    mean_deg is the sum of the deterministic terms (first order, wrapped to [-180, 180)).
+    mean_deg is the sum of the deterministic terms (first order, wrapped to (-180, 180]).
     noise_sigma_deg propagates the white noise of the half-differences (gyro ARW and, if
     given, accelerometer noise) through the sensitivities at this attitude; at level it is
     `noise_floor_deg`. sigma_deg is noise_sigma_deg, or with terms_in_sigma=True the RSS of
@@ -533,7 +530,7 @@ def error_budget(
         latitude_deg=latitude,
         accel_x_deg=accel_x,
         accel_y_deg=accel_y,
-        mean_deg=wrap_deg(sum(terms)),
+        mean_deg=difference_deg(sum(terms)),
         noise_sigma_deg=np.broadcast_to(noise, drift_x.shape),
         sigma_deg=np.broadcast_to(sigma, drift_x.shape),
     )

@@ -43,20 +43,6 @@ class TableAttitude(NamedTuple):
     roll_deg: float
 
 
-def wrap_azimuth(angle_deg: float) -> float:
-    """An azimuth in [0, 360)."""
-    wrapped = angle_deg % 360.0
-    return 0.0 if wrapped == 360.0 else wrapped  # -1e-17 % 360 rounds to 360.0
-
-
-def short_way(from_deg: float, to_deg: float) -> float:
-    """The azimuth change in [-180, 180) that takes `from_deg` to `to_deg`.
-
-    Exactly half a turn goes negative: [-180, 180) makes the choice deterministic.
-    """
-    return (to_deg - from_deg + 180.0) % 360.0 - 180.0
-
-
 class Command(StrEnum):
     GO = "go"
     STOP = "stop"

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TypeVar
 
-from bench.config.table_map import short_way
+from bench.angles import heading_deg, short_way
 from bench.run.orientation_order import Attitude
 
 A = TypeVar("A", bound=Attitude)
@@ -35,7 +35,7 @@ def balanced_blocks(orientations: Sequence[A], block_size: int) -> list[list[A]]
     step = 360.0 / block_size
     blocks: list[list[A]] = []
     for (pitch, roll), group in by_tilt.items():
-        remaining = sorted(group, key=lambda o: o.azimuth_deg % 360.0)
+        remaining = sorted(group, key=lambda o: heading_deg(o.azimuth_deg))
         while remaining:
             first = remaining.pop(0)
             block = [first]
@@ -52,7 +52,7 @@ def balanced_blocks(orientations: Sequence[A], block_size: int) -> list[list[A]]
                 if match is None:
                     raise ValueError(
                         f"orientations at pitch {pitch:g}, roll {roll:g}: heading "
-                        f"{first.azimuth_deg:g} has no partner at {wanted % 360.0:g} deg "
+                        f"{first.azimuth_deg:g} has no partner at {heading_deg(wanted):g} deg "
                         f"for a balanced block of {block_size}"
                     )
                 remaining.remove(match)

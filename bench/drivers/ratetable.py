@@ -21,6 +21,7 @@ from pymodbus.exceptions import ConnectionException, ModbusException
 from pymodbus.framer import FramerType
 from pymodbus.pdu import ModbusPDU
 
+from bench.angles import heading_deg, short_way
 from bench.config.table_map import (
     AXES,
     Command,
@@ -30,8 +31,6 @@ from bench.config.table_map import (
     StatusBit,
     TableAttitude,
     TableMap,
-    short_way,
-    wrap_azimuth,
 )
 from bench.errors import BadInput
 from bench.instruments import TableError
@@ -174,7 +173,7 @@ class RateTable(Closing):
         table's slew. An axis the table lacks must be asked for 0 (level). The azimuth is
         sent in [0, 360).
         """
-        wanted = {"azimuth": wrap_azimuth(azimuth), "pitch": pitch, "roll": roll}
+        wanted = {"azimuth": heading_deg(azimuth), "pitch": pitch, "roll": roll}
         for axis in AXES:
             if not self.has_axis(axis) and wanted[axis] != 0.0:
                 raise BadInput(

@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from enum import Enum
 
+from bench.angles import heading_deg, short_way
 from bench.attitude import ICD_GIMBAL_CHAIN, GimbalChain
 from bench.config.table_map import (
     AXES,
@@ -34,8 +35,6 @@ from bench.config.table_map import (
     StatusBit,
     TableAttitude,
     TableMap,
-    short_way,
-    wrap_azimuth,
 )
 from bench.emulator.clock import InstrumentClock
 
@@ -105,7 +104,7 @@ class _Segment:
     def attitude(self, t: float) -> TableAttitude:
         angles = self.unwrapped(t)
         return TableAttitude(
-            wrap_azimuth(angles["azimuth"]), angles.get("pitch", 0.0), angles.get("roll", 0.0)
+            heading_deg(angles["azimuth"]), angles.get("pitch", 0.0), angles.get("roll", 0.0)
         )
 
     def unwrapped(self, t: float) -> dict[str, float]:
@@ -287,7 +286,7 @@ class TableSimulator:
         settled_from = t
         for axis, target in targets.items():
             if axis == "azimuth":
-                delta = short_way(wrap_azimuth(start[axis]), target)
+                delta = short_way(heading_deg(start[axis]), target)
             else:
                 delta = target - start[axis]
             motions[axis] = _AxisMotion.travel(start[axis], delta, self._slew_dps)

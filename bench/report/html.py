@@ -17,6 +17,7 @@ from typing import Any
 import jinja2
 from markupsafe import Markup
 
+from bench.angles import heading_deg
 from bench.report import printable_tree
 from bench.report.svg import BandPoint, band_scatter, decision_path, histogram
 
@@ -95,7 +96,7 @@ def plot_row(measurement: Mapping[str, Any]) -> dict[str, Any] | None:
     if band:
         label += f", predicted {mean:+.4f} ± {sigma:.4f}°"
     return {
-        "heading": heading % 360.0,
+        "heading": heading_deg(heading),
         "tilt": tilt_deg(pitch, roll),
         "error": error,
         "band": band,

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from bench import attitude, model
+from bench.angles import difference_deg
 from protocol.messages import SENSOR_CHANNELS
 
 ANGLE_KEYS = ("azimuth_deg", "pitch_deg", "roll_deg")
@@ -27,11 +28,6 @@ class Geometry:
     north_offset_deg: float
     slot_offset_deg: float
     gimbal: attitude.GimbalChain = attitude.ICD_GIMBAL_CHAIN
-
-
-def wrap_half_open(angle_deg: float) -> float:
-    """An angle difference in (-180, 180], the report's convention for azimuth errors."""
-    return 180.0 - math.fmod(math.fmod(180.0 - angle_deg, 360.0) + 360.0, 360.0)
 
 
 def angles(azimuth: float, pitch: float, roll: float) -> dict[str, float]:
@@ -97,7 +93,7 @@ def predicted_error(truth: Mapping[str, float], latitude_deg: float, spec: model
 def _difference(measured: float | None, true: float, *, azimuth: bool) -> float | None:
     if measured is None or not math.isfinite(measured):
         return None
-    return wrap_half_open(measured - true) if azimuth else measured - true
+    return difference_deg(measured - true) if azimuth else measured - true
 
 
 def errors(

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Protocol, TypeVar
 
-from bench.config.table_map import short_way
+from bench.angles import short_way
 
 
 class Attitude(Protocol):

@@ -20,8 +20,8 @@ from typing import Any, TypeVar, cast
 import numpy as np
 
 from bench import model
+from bench.angles import short_way
 from bench.config.plan import UNIT_DEFAULT_SAMPLE_S
-from bench.config.table_map import short_way
 from bench.decision.sequential import SequentialDesign
 from bench.errors import RunAborted
 from bench.instruments import (

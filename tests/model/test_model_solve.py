@@ -61,9 +61,9 @@ def test_printed_eq9_is_wrong_by_180_degrees_where_the_mended_one_is_right():
     # Facing east at level on the equator: the printed sign error alone flips east to west.
     raw = sensor_means(90.0, 0.0, 0.0, 0.0, UnitParams())
     assert solve(raw, 0.0, 0.0, 0.0).azimuth_deg == pytest.approx(90.0, abs=1e-12)
-    assert azimuth_error_deg(solve_printed_eq9(raw, 0.0, 0.0, 0.0), 90.0) == pytest.approx(
-        -180.0, abs=1e-9
-    )
+    # Exactly half a turn: its sign is the wrap's choice at the edge, not the misprint's.
+    printed_error = azimuth_error_deg(solve_printed_eq9(raw, 0.0, 0.0, 0.0), 90.0)
+    assert abs(printed_error) == pytest.approx(180.0, abs=1e-9)
 
 
 def test_printed_eq9_misses_by_up_to_180_degrees_over_headings_and_tilts():

@@ -92,6 +92,16 @@ def test_azimuth_goes_the_short_way_round(sim, wall):
     assert sim.state().move_count == 2
 
 
+def test_exactly_half_a_turn_goes_the_positive_way(sim, wall):
+    # Both ways are 180 deg (ICD part B leaves the choice); the bench's convention for a
+    # difference, (-180, 180], makes it +180: through 90, not through 270.
+    go(sim, 180.0)  # 180 deg at 20 deg/s: 9 s
+    assert sim.attitude_at(4.5).azimuth_deg == pytest.approx(90.0, abs=1e-9)
+    wall.t = 9.0 + SETTLE
+    go(sim, 0.0)  # and back the same positive way, through 270
+    assert sim.attitude_at(wall.t + 4.5).azimuth_deg == pytest.approx(270.0, abs=1e-9)
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     start=st.tuples(st.floats(0, 359.9), st.floats(-30, 30), st.floats(-30, 30)),
