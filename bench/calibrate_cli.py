@@ -26,7 +26,7 @@ from bench import calibration_noise
 from bench.calibration_checks import CalibrationOutcome, StoredCalibration, calibration_checks
 from bench.errors import BadInput, RunAborted
 from bench.instruments import CalibrationNotStored, NorthFinderInstrument, UnitRefused
-from bench.model import UnitParams
+from bench.model import UnitParams, UnitSpec
 from bench.run import checks as c
 from bench.run import evaluate
 from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, options_from
@@ -59,17 +59,10 @@ def per_sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.Ch
     return cal.ChannelSigmas.from_unit_params(spec)
 
 
-def slow_noise_spec(plan: Any) -> calibration_noise.SlowNoiseSpec:
-    spec = plan.unit_spec
-    return calibration_noise.SlowNoiseSpec(
-        spec.bias_instability_dph, spec.rrw_dphph, spec.accel_bias_instability_g
-    )
-
-
 def observations(
     records: Sequence[Mapping[str, Any]],
     per_sample: cal.ChannelSigmas,
-    slow: calibration_noise.SlowNoiseSpec,
+    spec: UnitSpec,
     latitude: float,
 ) -> list[cal.CalibrationObservation]:
     """One observation per record, its sigmas for its own positions' sample count."""
@@ -81,7 +74,7 @@ def observations(
             roll_deg=record["truth"]["roll_deg"],
             latitude_deg=latitude,
             sigma=calibration_noise.position_mean_sigmas(
-                per_sample, record["raw"][0]["samples"], slow
+                per_sample, record["raw"][0]["samples"], spec
             ),
         )
         for record in records
@@ -113,8 +106,7 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
     if not records:
         raise RunAborted("calibrate: no RAW data was collected")
     per_sample = per_sample_sigmas(records, bench.plan)
-    slow = slow_noise_spec(bench.plan)
-    observed = observations(records, per_sample, slow, bench.station.latitude_deg)
+    observed = observations(records, per_sample, bench.plan.unit_spec, bench.station.latitude_deg)
     try:
         result = cal.estimate_calibration(observed)
     except cal.GeometryError as exc:
@@ -131,7 +123,7 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
         # The first orientation's (every orientation of a plan has the same sample count).
         "channel_sigmas": dataclasses.asdict(observed[0].sigma),
         "channel_sample_sigmas": dataclasses.asdict(per_sample),
-        "slow_noise_stated": dataclasses.asdict(slow),
+        "slow_noise_stated": calibration_noise.stated_slow_noise(bench.plan.unit_spec),
         "calibration_before": records[-1]["calibration"],
         "written": None,
     }

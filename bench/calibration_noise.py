@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from bench.calibration import ChannelSigmas
+from bench.model import UnitSpec
 from bench.sensor_noise import INDEXING_S, rrw_per_sqrt_s, window_difference_variance
 from protocol.messages import SENSOR_CHANNELS
 
@@ -51,23 +52,24 @@ from protocol.messages import SENSOR_CHANNELS
 TABLE_IN_POSITION_BAND_DEG = 0.001
 
 
-@dataclass(frozen=True)
-class SlowNoiseSpec:
-    """The stated slow noise of the unit type (the plan's `[unit_spec]`)."""
+def stated_slow_noise(spec: UnitSpec) -> dict[str, float]:
+    """The slow noise the spec states, by its plan keys (what calibration.json lists)."""
+    return {
+        "bias_instability_dph": spec.bias_instability_dph,
+        "rrw_dphph": spec.rrw_dphph,
+        "accel_bias_instability_g": spec.accel_bias_instability_g,
+    }
 
-    bias_instability_dph: float = 0.0
-    rrw_dphph: float = 0.0
-    accel_bias_instability_g: float = 0.0
 
-    def mean_variances(self, sample_s: float) -> tuple[float, float]:
-        """(gyro, accelerometer) variance each position mean carries of the slow noise for
-        windows of `sample_s` (W / 2, see the module text)."""
-        start_to_start = sample_s + INDEXING_S
-        gyro = window_difference_variance(
-            sample_s, start_to_start, self.bias_instability_dph, rrw_per_sqrt_s(self.rrw_dphph)
-        )
-        accel = window_difference_variance(sample_s, start_to_start, self.accel_bias_instability_g)
-        return gyro / 2.0, accel / 2.0
+def slow_mean_variances(spec: UnitSpec, sample_s: float) -> tuple[float, float]:
+    """(gyro, accelerometer) variance each position mean carries of the slow noise the unit
+    type is specified to, for windows of `sample_s` (W / 2, see the module text)."""
+    start_to_start = sample_s + INDEXING_S
+    gyro = window_difference_variance(
+        sample_s, start_to_start, spec.bias_instability_dph, rrw_per_sqrt_s(spec.rrw_dphph)
+    )
+    accel = window_difference_variance(sample_s, start_to_start, spec.accel_bias_instability_g)
+    return gyro / 2.0, accel / 2.0
 
 
 def pooled_sample_sigmas(records: Sequence[Mapping[str, Any]]) -> ChannelSigmas | None:
@@ -88,12 +90,10 @@ def pooled_sample_sigmas(records: Sequence[Mapping[str, Any]]) -> ChannelSigmas 
     return ChannelSigmas(**{c: math.sqrt(s / dof) for c, s in squares.items()})
 
 
-def position_mean_sigmas(
-    per_sample: ChannelSigmas, samples: int, slow: SlowNoiseSpec
-) -> ChannelSigmas:
+def position_mean_sigmas(per_sample: ChannelSigmas, samples: int, spec: UnitSpec) -> ChannelSigmas:
     """Sigma of a position mean of `samples` 1 Hz samples: the white part per_sample /
-    sqrt(n) and the slow noise's stated part, in quadrature."""
-    gyro, accel = slow.mean_variances(float(samples))
+    sqrt(n) and the slow noise's stated part (the spec's), in quadrature."""
+    gyro, accel = slow_mean_variances(spec, float(samples))
     return ChannelSigmas(
         gx_dph=math.sqrt(per_sample.gx_dph**2 / samples + gyro),
         gy_dph=math.sqrt(per_sample.gy_dph**2 / samples + gyro),

@@ -428,23 +428,33 @@ def noise_floor_deg(
 
 @dataclass(frozen=True)
 class UnitSpec:
-    """Residual errors of a unit as a spec sheet states them (all signed, measured minus true).
+    """The errors a unit type is specified to: residuals (measured minus true) and noise.
 
-    eps_x/eps_y are the case-frame drift residuals that do not cancel (e.g. -drift_change/2);
-    accel_bias_residual_g is a residual specific-force error of the case-frame half-differences,
-    taken on both axes with the same sign for the mean and as two independent errors of that
-    size for the sigma; accel_noise_g is the 1-sigma of one 1 Hz accelerometer sample (0:
-    ignored).
+    This is the plan's `[unit_spec]` itself (bench.config.plan validates the section into it,
+    its keys are these names, its defaults the plan's nominal spec). A plan states each
+    residual as the 1-sigma size of an error of unknown sign; the error budget also takes
+    them signed, as one unit's residuals. Nothing stated: 0.
+
+    residual_drift_x/y_dph are the case-frame drift residuals that do not cancel (e.g.
+    -drift_change/2); accel_bias_residual_g is a residual specific-force error of the
+    case-frame half-differences, taken on both axes with the same sign for the mean and as two
+    independent errors of that size for the sigma. The slow noise (the last three) is not in
+    the budget: the calibration carries it (bench.calibration_noise).
     """
 
-    eps_x_dph: float = 0.0
-    eps_y_dph: float = 0.0
+    residual_drift_x_dph: float = 0.0
+    residual_drift_y_dph: float = 0.0
     eta_residual_deg: float = 0.0
     latitude_error_deg: float = 0.0
     accel_bias_residual_g: float = 0.0
     arw_dpsh: float = 0.0
-    total_sample_s: float = 100.0
-    accel_noise_g: float = 0.0
+    """Angle random walk of each gyro, deg/sqrt(h)."""
+    bias_instability_dph: float = 0.0
+    """Bias instability of each gyro, deg/h."""
+    rrw_dphph: float = 0.0
+    """Rate random walk of each gyro, deg/h/sqrt(h)."""
+    accel_bias_instability_g: float = 0.0
+    """Bias instability of each accelerometer, g."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -494,9 +504,13 @@ def error_budget(
     latitude_deg: ArrayLike,
     spec: UnitSpec,
     *,
+    total_sample_s: ArrayLike,
+    accel_noise_g: ArrayLike = 0.0,
     terms_in_sigma: bool = False,
 ) -> Budget:
-    """Predicted azimuth error (measured minus true) of a unit at this attitude and latitude.
+    """Predicted azimuth error (measured minus true) of a unit at this attitude and latitude,
+    measured over `total_sample_s` (both positions together); accel_noise_g is the 1-sigma
+    of one 1 Hz accelerometer sample (0: ignored; a plan does not state it).
 
     mean_deg is the sum of the deterministic terms (first order, wrapped to (-180, 180]).
     noise_sigma_deg propagates the white noise of the half-differences (gyro ARW and, if
@@ -511,15 +525,15 @@ def error_budget(
     d_eps_x, d_eps_y = drift_sensitivity(azimuth_deg, pitch_deg, roll_deg, latitude_deg)
     d_fx, d_fy = specific_force_sensitivity(azimuth_deg, pitch_deg, roll_deg, latitude_deg)
     terms = np.broadcast_arrays(
-        d_eps_x * spec.eps_x_dph,
-        d_eps_y * spec.eps_y_dph,
+        d_eps_x * spec.residual_drift_x_dph,
+        d_eps_y * spec.residual_drift_y_dph,
         index_error_sensitivity(pitch_deg, roll_deg) * spec.eta_residual_deg,
         latitude_sensitivity(azimuth_deg, pitch_deg, roll_deg) * spec.latitude_error_deg,
         d_fx * spec.accel_bias_residual_g,
         d_fy * spec.accel_bias_residual_g,
     )
-    rate_sigma = _half_difference_sigma(arw_sample_sigma_dph(spec.arw_dpsh), spec.total_sample_s)
-    force_sigma = _half_difference_sigma(spec.accel_noise_g, spec.total_sample_s)
+    rate_sigma = _half_difference_sigma(arw_sample_sigma_dph(spec.arw_dpsh), total_sample_s)
+    force_sigma = _half_difference_sigma(accel_noise_g, total_sample_s)
     noise = np.hypot(rate_sigma * np.hypot(d_eps_x, d_eps_y), force_sigma * np.hypot(d_fx, d_fy))
     sigma = np.sqrt(noise**2 + sum(t**2 for t in terms)) if terms_in_sigma else noise
     drift_x, drift_y, index, latitude, accel_x, accel_y = terms

@@ -29,15 +29,24 @@ Angles are the table's commanded 3-2-1 Euler angles in degrees, times instrument
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, PrivateAttr, ValidationInfo, field_validator
+from pydantic import (
+    AfterValidator,
+    Field,
+    PrivateAttr,
+    ValidationInfo,
+    create_model,
+    field_validator,
+)
 from pydantic_core import PydanticCustomError
 
 from bench.config.loader import Heading, StrictModel, load_toml
 from bench.config.prompts import Prompt
+from bench.model import UnitSpec
 
 UNIT_DEFAULT_SAMPLE_S = 50.0
 """ICD A.5: the unit's default sample time per position."""
@@ -183,24 +192,32 @@ class DecisionSection(StrictModel):
         return bad
 
 
-class UnitSpec(StrictModel):
-    """The unit's nominal residual errors, from which each orientation's error is predicted."""
+NOMINAL_UNIT_SPEC = UnitSpec(
+    residual_drift_x_dph=0.005,
+    residual_drift_y_dph=0.005,
+    eta_residual_deg=0.005,
+    latitude_error_deg=0.01,
+    accel_bias_residual_g=1e-4,
+    arw_dpsh=0.001,
+)
+"""The unit's nominal errors, from which each orientation's error is predicted: what a plan
+states where its `[unit_spec]` (or a key of it) is absent. No slow noise (bias instability,
+rate random walk) by default: white noise."""
 
-    residual_drift_x_dph: NonNegative = 0.005
-    residual_drift_y_dph: NonNegative = 0.005
-    eta_residual_deg: NonNegative = 0.005
-    latitude_error_deg: NonNegative = 0.01
-    accel_bias_residual_g: NonNegative = 1e-4
-    arw_dpsh: NonNegative = 0.001
-    """Angle random walk, deg/sqrt(h)."""
-    # The slow noise the calibration carries beside the samples' spread, which cannot see it
-    # (bench.calibration_noise); none stated: white noise.
-    bias_instability_dph: NonNegative = 0.0
-    """Bias instability of each gyro, deg/h."""
-    rrw_dphph: NonNegative = 0.0
-    """Rate random walk of each gyro, deg/h/sqrt(h)."""
-    accel_bias_instability_g: NonNegative = 0.0
-    """Bias instability of each accelerometer, g."""
+# The `[unit_spec]` section: bench.model.UnitSpec's own fields, each a size (>= 0, finite),
+# defaulting to the nominal spec; validated, it becomes that UnitSpec, the one type the
+# model, the run and the calibration read.
+_UnitSpecSection = create_model(
+    "UnitSpec",
+    __base__=StrictModel,
+    **{
+        field.name: (NonNegative, getattr(NOMINAL_UNIT_SPEC, field.name))
+        for field in dataclasses.fields(UnitSpec)
+    },
+)
+UnitSpecSection = Annotated[
+    _UnitSpecSection, AfterValidator(lambda section: UnitSpec(**dict(section)))
+]
 
 
 class CharacterizationLimits(StrictModel):
@@ -247,7 +264,7 @@ class Plan(StrictModel):
     latitude_range: LatitudeRangeStep | None = None
     limits: Limits = Limits()
     decision: DecisionSection = DecisionSection()
-    unit_spec: UnitSpec = UnitSpec()
+    unit_spec: UnitSpecSection = NOMINAL_UNIT_SPEC
     characterization: Characterization | None = None
     # Asked after the station's own prompts (optional; see bench.config.prompts).
     prompts: list[Prompt] = Field(default_factory=list)

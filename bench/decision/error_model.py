@@ -50,7 +50,7 @@ class UnitSpread:
     rrw_dphph: float = 0.0
 
     @classmethod
-    def from_plan_and_profile(cls, unit_spec: Any, sensor: Any) -> UnitSpread:
+    def from_plan_and_profile(cls, unit_spec: model.UnitSpec, sensor: Any) -> UnitSpread:
         """From a plan's `unit_spec` and a unit profile's `[sensor]` section."""
         return cls(
             drift_x_dph=unit_spec.residual_drift_x_dph,
@@ -98,11 +98,9 @@ class HeadingDependentModel:
             pitch_deg,
             roll_deg,
             latitude_deg,
-            model.UnitSpec(
-                arw_dpsh=spread.arw_dpsh,
-                accel_noise_g=spread.accel_noise_g,
-                total_sample_s=2.0 * sample_s,
-            ),
+            model.UnitSpec(arw_dpsh=spread.arw_dpsh),
+            total_sample_s=2.0 * sample_s,
+            accel_noise_g=spread.accel_noise_g,
         ).noise_sigma_deg
         # The drift change d between the positions (random, and the slow noise's change from
         # one window to the other) leaves -d/2 in each half-difference rate.

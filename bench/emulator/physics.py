@@ -153,16 +153,13 @@ def own_sigma_deg(
 ) -> float:
     """The unit's 1-sigma: its specified noise carried through the sensitivities at the
     attitude it measured (the noise floor at level)."""
-    spec = model.UnitSpec(
-        arw_dpsh=profile.sensor.arw_dpsh,
-        accel_noise_g=profile.sensor.accel_noise_g,
-        total_sample_s=float(positions[0].count + positions[1].count),
-    )
     budget = model.error_budget(
         float(solved.azimuth_deg),
         float(solved.pitch_deg),
         float(solved.roll_deg),
         latitude_deg,
-        spec,
+        model.UnitSpec(arw_dpsh=profile.sensor.arw_dpsh),
+        total_sample_s=float(positions[0].count + positions[1].count),
+        accel_noise_g=profile.sensor.accel_noise_g,
     )
     return float(budget.noise_sigma_deg)

@@ -62,8 +62,15 @@ def reference_attitude(
     return angles(solved.azimuth_deg, solved.pitch_deg, solved.roll_deg)
 
 
-def predicted_error(truth: Mapping[str, float], latitude_deg: float, spec: model.UnitSpec) -> dict:
-    """The error the unit's nominal spec predicts at this orientation.
+def predicted_error(
+    truth: Mapping[str, float],
+    latitude_deg: float,
+    spec: model.UnitSpec,
+    *,
+    total_sample_s: float,
+) -> dict:
+    """The error the unit's nominal spec predicts at this orientation, measured over
+    `total_sample_s` (both positions together).
 
     The plan's spec gives residuals as 1-sigma bounds of independent errors of unknown sign,
     so the prediction is centred on zero and its 1-sigma is the root sum of squares of the
@@ -77,6 +84,7 @@ def predicted_error(truth: Mapping[str, float], latitude_deg: float, spec: model
         truth["roll_deg"],
         latitude_deg,
         spec,
+        total_sample_s=total_sample_s,
         terms_in_sigma=True,
     )
     return {

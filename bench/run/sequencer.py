@@ -706,7 +706,9 @@ class Sequencer:
             "measured": measured,
             "reference": reference,
             "error": evaluate.errors(measured, truth, reference),
-            "predicted": evaluate.predicted_error(truth, self.latitude_deg, self.spec),
+            "predicted": evaluate.predicted_error(
+                truth, self.latitude_deg, self.spec, total_sample_s=2 * self.plan.sample_s
+            ),
             "raw": with_sample_spread(outcome.raw, outcome.samples),
             "calibration": outcome.calibration,
             "attempts": attempts,

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bench import __version__, model
+from bench import __version__
 from bench.config.loader import load_toml
 from bench.config.plan import Plan, load_plan
 from bench.config.station import Station, load_station, with_overrides
@@ -100,19 +100,6 @@ def git_commit() -> str | None:
     except (OSError, subprocess.TimeoutExpired):
         return None
     return out.stdout.strip() or None if out.returncode == 0 else None
-
-
-def unit_spec(plan: Plan) -> model.UnitSpec:
-    spec = plan.unit_spec
-    return model.UnitSpec(
-        eps_x_dph=spec.residual_drift_x_dph,
-        eps_y_dph=spec.residual_drift_y_dph,
-        eta_residual_deg=spec.eta_residual_deg,
-        latitude_error_deg=spec.latitude_error_deg,
-        accel_bias_residual_g=spec.accel_bias_residual_g,
-        arw_dpsh=spec.arw_dpsh,
-        total_sample_s=2 * plan.sample_s,
-    )
 
 
 def _report_header(
@@ -288,7 +275,7 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 sessions=sessions,
                 facts=facts,
                 observer=observer,
-                spec=unit_spec(plan),
+                spec=plan.unit_spec,
                 latitude_deg=station.latitude_deg,
                 time_scale=station.time_scale,
                 power_control=table_map.coils is not None,

@@ -18,7 +18,6 @@ import pytest
 from bench import model
 from bench.calibration_noise import (
     MuTypeB,
-    SlowNoiseSpec,
     pooled_sample_sigmas,
     position_mean_sigmas,
 )
@@ -118,8 +117,10 @@ def test_the_spread_cannot_see_the_slow_noise_and_the_stated_term_carries_it():
     assert np.all(pooled + 3 * pooled_se < 0.6 * (seen - 3 * seen_se)), pooled / seen
     # With the profile's slow noise stated, each position mean carries the right sigma.
     sensor = profile.sensor
-    slow = SlowNoiseSpec(
-        sensor.bias_instability_dph, sensor.rrw_dphph, sensor.accel_bias_instability_g
+    slow = model.UnitSpec(
+        bias_instability_dph=sensor.bias_instability_dph,
+        rrw_dphph=sensor.rrw_dphph,
+        accel_bias_instability_g=sensor.accel_bias_instability_g,
     )
     pooled_sample = pooled_sample_sigmas([r for run in runs for r in run])
     assert pooled_sample is not None

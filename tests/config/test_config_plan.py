@@ -14,6 +14,7 @@ from tomlgen import toml_document
 
 from bench.config.plan import Orientation, Plan, load_plan
 from bench.errors import BadInput
+from bench.model import UnitSpec
 
 PLANS = Path(__file__).resolve().parents[2] / "fixtures" / "plans"
 ALL_STEPS = {"power_on", "self_test", "latitude_range", "orientations", "motion", "tilt_alarm"}
@@ -83,6 +84,19 @@ def test_plans_without_limits_get_the_acceptance_specification() -> None:
     # the shipped plan tightens it.
     assert quick.limits == acceptance.limits.model_copy(update={"azimuth_mean_deg": 0.1})
     assert quick.unit_spec == acceptance.unit_spec
+
+
+def test_the_unit_spec_section_is_the_models_unit_spec_a_missing_key_its_nominal_value(
+    tmp_path: Path,
+) -> None:
+    # acceptance.toml states the nominal spec in full; quick.toml states none.
+    stated = fixture_data("acceptance.toml")["unit_spec"]
+    data = fixture_data("acceptance.toml")
+    data["unit_spec"] = {"arw_dpsh": 0.002, "bias_instability_dph": 0.03}
+    partial = load_plan(write_plan(tmp_path, data)).unit_spec
+    assert type(partial) is UnitSpec
+    assert partial == UnitSpec(**{**stated, "arw_dpsh": 0.002, "bias_instability_dph": 0.03})
+    assert load_plan(PLANS / "quick.toml").unit_spec == UnitSpec(**stated)
 
 
 def test_acceptance_checks_alarm_and_latitude_against_the_icd() -> None:

@@ -120,7 +120,14 @@ def test_papers_figure_3_worst_case_over_heading(latitude, printed_worst_deg):
         UnitParams(drift_change_x_dph=-0.02, drift_change_y_dph=-0.02),
     )
     full_model = np.abs(azimuth_error_deg(azimuth_of(raw, latitude), heading)).max()
-    budget = error_budget(heading, 5.0, 5.0, latitude, UnitSpec(eps_x_dph=0.01, eps_y_dph=0.01))
+    budget = error_budget(
+        heading,
+        5.0,
+        5.0,
+        latitude,
+        UnitSpec(residual_drift_x_dph=0.01, residual_drift_y_dph=0.01),
+        total_sample_s=100.0,
+    )
     assert round(full_model, 3) == printed_worst_deg
     assert round(np.abs(budget.mean_deg).max(), 3) == printed_worst_deg
 
@@ -130,22 +137,21 @@ def test_noise_floor_at_level_is_arw_over_earth_rate_cos_latitude_root_t():
     on_equator = noise_floor_deg(0.0, 0.01, 3600.0)
     assert on_equator == pytest.approx(np.rad2deg(0.01 / EARTH_RATE_DPH), rel=1e-12)
     assert noise_floor_deg(60.0, 0.01, 900.0) == pytest.approx(4.0 * on_equator, rel=1e-12)
-    spec = UnitSpec(arw_dpsh=0.01, total_sample_s=900.0)
-    level = error_budget(np.arange(0.0, 360.0, 30.0), 0.0, 0.0, 60.0, spec)
+    spec = UnitSpec(arw_dpsh=0.01)
+    level = error_budget(np.arange(0.0, 360.0, 30.0), 0.0, 0.0, 60.0, spec, total_sample_s=900.0)
     assert np.allclose(level.sigma_deg, 4.0 * on_equator, rtol=1e-12)
 
 
 def test_budget_terms_add_up_and_terms_in_sigma_adds_independent_terms_in_quadrature():
     spec = UnitSpec(
-        eps_x_dph=0.003,
-        eps_y_dph=-0.002,
+        residual_drift_x_dph=0.003,
+        residual_drift_y_dph=-0.002,
         eta_residual_deg=0.02,
         latitude_error_deg=0.1,
         accel_bias_residual_g=1e-4,
         arw_dpsh=0.005,
-        total_sample_s=100.0,
     )
-    budget = error_budget(*ATTITUDE, spec)
+    budget = error_budget(*ATTITUDE, spec, total_sample_s=100.0)
     terms = (budget.drift_deg, budget.index_deg, budget.latitude_deg, budget.accel_deg)
     assert np.allclose(budget.mean_deg, sum(terms), rtol=0.0, atol=1e-13)
     assert np.array_equal(budget.sigma_deg, budget.noise_sigma_deg)
@@ -161,7 +167,7 @@ def test_budget_terms_add_up_and_terms_in_sigma_adds_independent_terms_in_quadra
         budget.index_deg,
         budget.latitude_deg,
     )
-    bounded = error_budget(*ATTITUDE, spec, terms_in_sigma=True)
+    bounded = error_budget(*ATTITUDE, spec, total_sample_s=100.0, terms_in_sigma=True)
     expected = np.sqrt(budget.noise_sigma_deg**2 + sum(t**2 for t in independent))
     assert np.allclose(bounded.sigma_deg, expected, rtol=1e-12)
     # Each term is its sensitivity times its residual, in the sign the finite differences found.
@@ -183,20 +189,20 @@ def test_monte_carlo_of_the_noisy_model_matches_the_predicted_mean_and_sigma():
         sample_s=50.0,
     )
     spec = UnitSpec(
-        eps_x_dph=-0.003,
-        eps_y_dph=0.002,
+        residual_drift_x_dph=-0.003,
+        residual_drift_y_dph=0.002,
         eta_residual_deg=eta_true,
         latitude_error_deg=latitude_error,
         arw_dpsh=0.005,
-        total_sample_s=100.0,
-        accel_noise_g=3e-2,
     )
     rng = np.random.default_rng(2024)
     for azimuth, pitch, roll, latitude in attitudes:
         raw = forward_raw(np.full(draws, azimuth), pitch, roll, latitude, params, rng)
         measured = solve(raw, latitude + latitude_error, 0.0, 0.0).azimuth_deg
         errors = azimuth_error_deg(measured, azimuth)
-        predicted = error_budget(azimuth, pitch, roll, latitude, spec)
+        predicted = error_budget(
+            azimuth, pitch, roll, latitude, spec, total_sample_s=100.0, accel_noise_g=3e-2
+        )
         # 3,000 draws estimate a sigma to 1.3 % and a mean to 1.8 % of sigma (1-sigma each).
         assert np.std(errors) == pytest.approx(predicted.sigma_deg, rel=0.10)
         standard_error = predicted.sigma_deg / np.sqrt(draws)
@@ -206,14 +212,14 @@ def test_monte_carlo_of_the_noisy_model_matches_the_predicted_mean_and_sigma():
 # The shipped acceptance plan's unit_spec (fixtures/plans/acceptance.toml) over 2 x 50 s, at
 # the emulator station's latitude: the prediction every acceptance record carries.
 ACCEPTANCE_SPEC = UnitSpec(
-    eps_x_dph=0.005,
-    eps_y_dph=0.005,
+    residual_drift_x_dph=0.005,
+    residual_drift_y_dph=0.005,
     eta_residual_deg=0.005,
     latitude_error_deg=0.01,
     accel_bias_residual_g=1e-4,
     arw_dpsh=0.001,
-    total_sample_s=100.0,
 )
+ACCEPTANCE_TOTAL_S = 100.0
 STATION_LATITUDE = 31.2
 HEADINGS_16 = np.arange(0.0, 360.0, 22.5)
 
@@ -233,12 +239,12 @@ def monte_carlo_azimuth_sigma(
 
     params = UnitParams(
         eta_deg=drawn(spec.eta_residual_deg),
-        drift_change_x_dph=-2.0 * drawn(spec.eps_x_dph),
-        drift_change_y_dph=-2.0 * drawn(spec.eps_y_dph),
+        drift_change_x_dph=-2.0 * drawn(spec.residual_drift_x_dph),
+        drift_change_y_dph=-2.0 * drawn(spec.residual_drift_y_dph),
         accel_bias_change_x_g=-2.0 * drawn(spec.accel_bias_residual_g),
         accel_bias_change_y_g=-2.0 * drawn(spec.accel_bias_residual_g),
         arw_dpsh=spec.arw_dpsh,
-        sample_s=spec.total_sample_s / 2.0,
+        sample_s=ACCEPTANCE_TOTAL_S / 2.0,
     )
     raw = forward_raw(np.full(draws, azimuth), pitch, roll, STATION_LATITUDE, params, rng)
     used_latitude = STATION_LATITUDE + drawn(spec.latitude_error_deg)
@@ -261,7 +267,13 @@ def test_predicted_sigma_matches_a_monte_carlo_of_the_forward_model_at_16_headin
         ]
     )
     predicted = error_budget(
-        HEADINGS_16, pitch, roll, STATION_LATITUDE, ACCEPTANCE_SPEC, terms_in_sigma=True
+        HEADINGS_16,
+        pitch,
+        roll,
+        STATION_LATITUDE,
+        ACCEPTANCE_SPEC,
+        total_sample_s=ACCEPTANCE_TOTAL_S,
+        terms_in_sigma=True,
     ).sigma_deg
     assert np.all(np.abs(simulated / predicted - 1.0) < 0.05)
     if pitch == roll == 0.0:
@@ -273,7 +285,14 @@ def test_predicted_sigma_matches_a_monte_carlo_of_the_forward_model_at_16_headin
     # 0.0268 and 0.0417 deg at level; this Monte Carlo tells it apart by far more than 5 %.
     d_eps_x, d_eps_y = drift_sensitivity(HEADINGS_16, pitch, roll, STATION_LATITUDE)
     d_fx, d_fy = specific_force_sensitivity(HEADINGS_16, pitch, roll, STATION_LATITUDE)
-    budget = error_budget(HEADINGS_16, pitch, roll, STATION_LATITUDE, ACCEPTANCE_SPEC)
+    budget = error_budget(
+        HEADINGS_16,
+        pitch,
+        roll,
+        STATION_LATITUDE,
+        ACCEPTANCE_SPEC,
+        total_sample_s=ACCEPTANCE_TOTAL_S,
+    )
     summed_first = np.sqrt(
         budget.noise_sigma_deg**2
         + ((d_eps_x + d_eps_y) * 0.005) ** 2
