@@ -43,6 +43,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike, NDArray
 
+from bench.angles import difference_deg, heading_deg
+
 EARTH_RATE_RAD_S = 7.2921150e-5
 # The ICD's value in deg/h, used as written (part C: "not a rounded one").
 EARTH_RATE_DPH = 15.0410668761
@@ -277,9 +279,8 @@ def case_frame_from_raw(
 
 
 def azimuth_from_rad(psi_rad: FloatArray, ft: type[np.floating[Any]] = np.float64) -> FloatArray:
-    """Radians to degrees in [0, 360); a value that rounds to 360 becomes 0 (ICD A.6)."""
-    psi = np.mod(np.rad2deg(psi_rad), ft(360))
-    return np.where(psi >= ft(360), ft(0), psi).astype(ft)
+    """Radians to a heading in degrees, [0, 360); a value that rounds to 360 becomes 0 (ICD A.6)."""
+    return np.asarray(heading_deg(np.rad2deg(psi_rad)), dtype=ft)
 
 
 def _mended_eq9(
@@ -345,14 +346,10 @@ def solve_printed_eq9(
 # ---------------------------------------------------------------------------- error budget
 
 
-def wrap_deg(angle_deg: ArrayLike) -> FloatArray:
-    """An angle difference brought into [-180, 180)."""
-    return np.mod(np.asarray(angle_deg, dtype=np.float64) + 180.0, 360.0) - 180.0
-
-
 def azimuth_error_deg(measured_deg: ArrayLike, true_deg: ArrayLike) -> FloatArray:
-    """Measured minus true azimuth, the short way round: [-180, 180)."""
-    return wrap_deg(np.asarray(measured_deg) - np.asarray(true_deg))
+    """Measured minus true azimuth, the short way round: (-180, 180] (bench.angles)."""
+    difference = np.asarray(measured_deg) - np.asarray(true_deg)
+    return difference_deg(difference.astype(np.float64))
 
 
 def drift_sensitivity(
@@ -431,23 +428,33 @@ def noise_floor_deg(
 
 @dataclass(frozen=True)
 class UnitSpec:
-    """Residual errors of a unit as a spec sheet states them (all signed, measured minus true).
+    """The errors a unit type is specified to: residuals (measured minus true) and noise.
 
-    eps_x/eps_y are the case-frame drift residuals that do not cancel (e.g. -drift_change/2);
-    accel_bias_residual_g is a residual specific-force error of the case-frame half-differences,
-    taken on both axes with the same sign for the mean and as two independent errors of that
-    size for the sigma; accel_noise_g is the 1-sigma of one 1 Hz accelerometer sample (0:
-    ignored).
+    This is the plan's `[unit_spec]` itself (bench.config.plan validates the section into it,
+    its keys are these names, its defaults the plan's nominal spec). A plan states each
+    residual as the 1-sigma size of an error of unknown sign; the error budget also takes
+    them signed, as one unit's residuals. Nothing stated: 0.
+
+    residual_drift_x/y_dph are the case-frame drift residuals that do not cancel (e.g.
+    -drift_change/2); accel_bias_residual_g is a residual specific-force error of the
+    case-frame half-differences, taken on both axes with the same sign for the mean and as two
+    independent errors of that size for the sigma. The slow noise (the last three) is not in
+    the budget: the calibration carries it (bench.calibration_noise).
     """
 
-    eps_x_dph: float = 0.0
-    eps_y_dph: float = 0.0
+    residual_drift_x_dph: float = 0.0
+    residual_drift_y_dph: float = 0.0
     eta_residual_deg: float = 0.0
     latitude_error_deg: float = 0.0
     accel_bias_residual_g: float = 0.0
     arw_dpsh: float = 0.0
-    total_sample_s: float = 100.0
-    accel_noise_g: float = 0.0
+    """Angle random walk of each gyro, deg/sqrt(h)."""
+    bias_instability_dph: float = 0.0
+    """Bias instability of each gyro, deg/h."""
+    rrw_dphph: float = 0.0
+    """Rate random walk of each gyro, deg/h/sqrt(h)."""
+    accel_bias_instability_g: float = 0.0
+    """Bias instability of each accelerometer, g."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -497,11 +504,15 @@ def error_budget(
     latitude_deg: ArrayLike,
     spec: UnitSpec,
     *,
+    total_sample_s: ArrayLike,
+    accel_noise_g: ArrayLike = 0.0,
     terms_in_sigma: bool = False,
 ) -> Budget:
-    """Predicted azimuth error (measured minus true) of a unit at this attitude and latitude.
+    """Predicted azimuth error (measured minus true) of a unit at this attitude and latitude,
+    measured over `total_sample_s` (both positions together); accel_noise_g is the 1-sigma
+    of one 1 Hz accelerometer sample (0: ignored; a plan does not state it).
 
-    mean_deg is the sum of the deterministic terms (first order, wrapped to [-180, 180)).
+    mean_deg is the sum of the deterministic terms (first order, wrapped to (-180, 180]).
     noise_sigma_deg propagates the white noise of the half-differences (gyro ARW and, if
     given, accelerometer noise) through the sensitivities at this attitude; at level it is
     `noise_floor_deg`. sigma_deg is noise_sigma_deg, or with terms_in_sigma=True the RSS of
@@ -514,15 +525,15 @@ def error_budget(
     d_eps_x, d_eps_y = drift_sensitivity(azimuth_deg, pitch_deg, roll_deg, latitude_deg)
     d_fx, d_fy = specific_force_sensitivity(azimuth_deg, pitch_deg, roll_deg, latitude_deg)
     terms = np.broadcast_arrays(
-        d_eps_x * spec.eps_x_dph,
-        d_eps_y * spec.eps_y_dph,
+        d_eps_x * spec.residual_drift_x_dph,
+        d_eps_y * spec.residual_drift_y_dph,
         index_error_sensitivity(pitch_deg, roll_deg) * spec.eta_residual_deg,
         latitude_sensitivity(azimuth_deg, pitch_deg, roll_deg) * spec.latitude_error_deg,
         d_fx * spec.accel_bias_residual_g,
         d_fy * spec.accel_bias_residual_g,
     )
-    rate_sigma = _half_difference_sigma(arw_sample_sigma_dph(spec.arw_dpsh), spec.total_sample_s)
-    force_sigma = _half_difference_sigma(spec.accel_noise_g, spec.total_sample_s)
+    rate_sigma = _half_difference_sigma(arw_sample_sigma_dph(spec.arw_dpsh), total_sample_s)
+    force_sigma = _half_difference_sigma(accel_noise_g, total_sample_s)
     noise = np.hypot(rate_sigma * np.hypot(d_eps_x, d_eps_y), force_sigma * np.hypot(d_fx, d_fy))
     sigma = np.sqrt(noise**2 + sum(t**2 for t in terms)) if terms_in_sigma else noise
     drift_x, drift_y, index, latitude, accel_x, accel_y = terms
@@ -533,7 +544,7 @@ def error_budget(
         latitude_deg=latitude,
         accel_x_deg=accel_x,
         accel_y_deg=accel_y,
-        mean_deg=wrap_deg(sum(terms)),
+        mean_deg=difference_deg(sum(terms)),
         noise_sigma_deg=np.broadcast_to(noise, drift_x.shape),
         sigma_deg=np.broadcast_to(sigma, drift_x.shape),
     )

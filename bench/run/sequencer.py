@@ -20,8 +20,8 @@ from typing import Any, TypeVar, cast
 import numpy as np
 
 from bench import model
+from bench.angles import short_way
 from bench.config.plan import UNIT_DEFAULT_SAMPLE_S
-from bench.config.table_map import short_way
 from bench.decision.sequential import SequentialDesign
 from bench.errors import RunAborted
 from bench.instruments import (
@@ -706,7 +706,9 @@ class Sequencer:
             "measured": measured,
             "reference": reference,
             "error": evaluate.errors(measured, truth, reference),
-            "predicted": evaluate.predicted_error(truth, self.latitude_deg, self.spec),
+            "predicted": evaluate.predicted_error(
+                truth, self.latitude_deg, self.spec, total_sample_s=2 * self.plan.sample_s
+            ),
             "raw": with_sample_spread(outcome.raw, outcome.samples),
             "calibration": outcome.calibration,
             "attempts": attempts,
