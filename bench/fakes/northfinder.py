@@ -203,12 +203,15 @@ class FakeNorthFinder:
         if not flags & (m.ResultFlags.MOTION | m.ResultFlags.TILT_EXCEEDED):
             flags |= m.ResultFlags.VALID
             azimuth = float(solved.azimuth_deg)
-            spec = model.UnitSpec(
-                arw_dpsh=self.config.arw_dpsh,
-                accel_noise_g=self.config.accel_noise_g,
+            budget = model.error_budget(
+                azimuth,
+                pitch,
+                roll,
+                self._latitude,
+                model.UnitSpec(arw_dpsh=self.config.arw_dpsh),
                 total_sample_s=2.0 * sample_s,
+                accel_noise_g=self.config.accel_noise_g,
             )
-            budget = model.error_budget(azimuth, pitch, roll, self._latitude, spec)
             sigma = float(np.float32(budget.noise_sigma_deg))
         self._last_result_id += 1
         # Two measurement windows and the index turn between them, as the unit reports it.

@@ -6,7 +6,8 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass, field
 
-from bench.config.table_map import TableAttitude, wrap_azimuth
+from bench.angles import heading_deg
+from bench.config.table_map import TableAttitude
 from bench.instruments import TableError
 
 # How far a creeping table has turned by the time the bench reads it back (deg): ten times
@@ -62,7 +63,7 @@ class FakeRateTable:
         if len(self.moves) + 1 == self.config.fail_at_move:
             raise TableError(f"{self.url}: fault at move {self.config.fail_at_move} (scripted)")
         target = TableAttitude(
-            wrap_azimuth(azimuth),
+            heading_deg(azimuth),
             self._tilt(pitch) if self.has_axis("pitch") else 0.0,
             self._tilt(roll) if self.has_axis("roll") else 0.0,
         )
@@ -102,5 +103,5 @@ class FakeRateTable:
             if move in self.config.creep_at_moves and self._crept_at != move:
                 self._crept_at = move
                 azimuth, pitch, roll = self.attitude
-                self.attitude = TableAttitude(wrap_azimuth(azimuth + CREEP_DEG), pitch, roll)
+                self.attitude = TableAttitude(heading_deg(azimuth + CREEP_DEG), pitch, roll)
             return seen

@@ -26,7 +26,7 @@ from bench.run.checks import run_verdict
 from bench.run.journal import Journal, JournaledState, read_journal
 from bench.run.observer import RunObserver
 from bench.run.sequencer import Sequencer, UnitSession, utc_now
-from bench.run.session import describe_failure, unit_spec
+from bench.run.session import describe_failure
 from bench.run.state import RunState
 
 SITE_LATITUDE_DEG = 45.0
@@ -152,7 +152,7 @@ def build(
         sessions=sessions,
         facts=facts,
         observer=RunObserver(),
-        spec=unit_spec(the_plan),
+        spec=the_plan.unit_spec,
         latitude_deg=SITE_LATITUDE_DEG,
         time_scale=TIME_SCALE,
         power_control=table.power_control,
