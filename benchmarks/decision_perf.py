@@ -48,7 +48,7 @@ from bench.emulator.profile import load_profile  # noqa: E402
 from bench.emulator.runner import DEFAULT_PROFILE, DEFAULT_TABLE_MAP  # noqa: E402
 from bench.emulator.table import SETTLE_S  # noqa: E402
 from bench.run.orientation_order import travel_order  # noqa: E402
-from bench.run.sequencer import TILT_ALARM_SAMPLE_S  # noqa: E402
+from bench.run.steps.tilt_alarm import TILT_ALARM_SAMPLE_S  # noqa: E402
 
 PLAN = ROOT / "fixtures" / "plans" / "acceptance.toml"
 STATION = ROOT / "fixtures" / "stations" / "emulator.toml"

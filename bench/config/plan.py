@@ -38,6 +38,7 @@ from pydantic_core import PydanticCustomError
 
 from bench.config.loader import Heading, StrictModel, load_toml
 from bench.config.prompts import Prompt
+from bench.run.steps import PLAN_STEPS, STEPS_WITH_SECTION
 
 UNIT_DEFAULT_SAMPLE_S = 50.0
 """ICD A.5: the unit's default sample time per position."""
@@ -46,9 +47,8 @@ TILT_ALARM_DEG = 15.0
 UNIT_LATITUDE_LIMIT_DEG = 80.0
 """ICD A.3: SET_LATITUDE accepts -80..80."""
 
-StepName = Literal[
-    "power_on", "self_test", "latitude_range", "orientations", "motion", "tilt_alarm"
-]
+# The registry of steps says which a plan may name (and in which order an error lists them).
+StepName = Literal[PLAN_STEPS]  # type: ignore[valid-type]
 TableTilt = Annotated[float, Field(ge=-30, le=30)]  # ICD part B: pitch and roll travel
 SampleSeconds = Annotated[float, Field(ge=1, le=600)]  # ICD A.3: MEASURE 1000..600000 ms
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -225,10 +225,6 @@ class Characterization(StrictModel):
     acceptance_sample_s: SampleSeconds = UNIT_DEFAULT_SAMPLE_S
 
 
-# Steps that read a section of their own name.
-_STEPS_WITH_SECTION = ("motion", "tilt_alarm", "latitude_range")
-
-
 class Plan(StrictModel):
     schema_: Literal["northbench.plan/1"] = Field(alias="schema")
     name: str = Field(min_length=1)
@@ -261,7 +257,7 @@ class Plan(StrictModel):
     def _steps_have_what_they_need(cls, steps: list[str], info: ValidationInfo) -> list[str]:
         if len(set(steps)) != len(steps):
             raise PydanticCustomError("duplicate_step", "each step may appear only once")
-        for step in _STEPS_WITH_SECTION:
+        for step in STEPS_WITH_SECTION:
             if step in steps and info.data.get(step) is None:
                 raise PydanticCustomError(
                     "missing_section", "step '{step}' needs a [{step}] section", {"step": step}

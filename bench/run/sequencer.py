@@ -1,4 +1,4 @@
-"""The scripted run: power-on, self-test, latitude range, orientations, motion, tilt alarm.
+"""The scripted run: the plan's steps (bench.run.steps) in order, and what they all use.
 
 The sequencer owns the order of things and the promise that nothing is lost: every fact
 goes to the journal (durable) before the next step starts, and whatever ends the run, the
@@ -20,44 +20,34 @@ from typing import Any, TypeVar, cast
 import numpy as np
 
 from bench import model
-from bench.config.plan import UNIT_DEFAULT_SAMPLE_S
 from bench.config.table_map import short_way
-from bench.decision.sequential import SequentialDesign
 from bench.errors import RunAborted
 from bench.instruments import (
     MeasurementOutcome,
     NorthFinderInstrument,
     OperationLost,
     PortReopened,
-    PowerCame,
     RateTableInstrument,
-    TableError,
-    UnitLost,
     UnitRebooted,
 )
 from bench.run import acceptance, evaluate
+from bench.run import steps as registry
 from bench.run.checks import Check, verdict
 from bench.run.journal import JournaledState
 from bench.run.observer import RunObserver
-from bench.run.orientation_order import travel_order
+from bench.run.orientation import Orientation
 from bench.run.state import UnitState
 from bench.run.verdict import unit_checks, unit_statistics
-from protocol.messages import SENSOR_CHANNELS, message_fields
+from protocol.messages import SENSOR_CHANNELS
 
 T = TypeVar("T")
 
 # A unit that reboots, or whose port goes away, in the middle of a measurement or its power-on
 # gets this many tries at it.
 MEASUREMENT_ATTEMPTS = 3
-# Instrument seconds a unit stays unpowered when the bench cycles its power.
-POWER_OFF_PAUSE_S = 2.0
-# The tilt alarm needs a flag, not an azimuth: the shortest sample MEASURE takes is enough.
-TILT_ALARM_SAMPLE_S = 1.0
 # A table read back after a result this far (deg, any axis) from where it stood before moved
 # during the measurement: the truth is unknown, the orientation is measured again.
 TABLE_STILL_DEG = 0.001
-# Passes at one orientation whose table moved before the run gives up on the table.
-TABLE_MOVED_ATTEMPTS = 3
 
 
 def utc_now() -> str:
@@ -71,21 +61,6 @@ class UnitSession:
     slot: int
     driver: NorthFinderInstrument
     geometry: evaluate.Geometry
-
-
-@dataclass(frozen=True)
-class Orientation:
-    index: int
-    azimuth_deg: float
-    pitch_deg: float
-    roll_deg: float
-
-    @property
-    def tilted(self) -> bool:
-        return self.pitch_deg != 0.0 or self.roll_deg != 0.0
-
-    def as_dict(self) -> dict[str, float]:
-        return evaluate.angles(self.azimuth_deg, self.pitch_deg, self.roll_deg)
 
 
 class Sequencer:
@@ -124,8 +99,6 @@ class Sequencer:
         self.added_checks: dict[int, list[Check]] = {}
         # The table is read back from the units' threads after each result.
         self._table_lock = threading.Lock()
-        # Where the table stood (orientation, read-back) when the units were powered.
-        self._power_on_at: tuple[Orientation, dict[str, float]] | None = None
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -173,276 +146,15 @@ class Sequencer:
 
     # ------------------------------------------------------------------ steps
 
-    def run(self) -> None:
-        steps = list(self.plan.steps)
-        for step in steps:
-            self.timeline(f"step {step}")
-            getattr(self, f"step_{step}")()
-
-    def step_power_on(self) -> None:
-        if all(self.powered_on(s) for s in self.sessions):
-            return  # a resumed run keeps the power-on it measured
-        first = self.first_orientation()
-        if first is not None:
-            self._power_on_at = (first, self.move(first))
-        booting = self.switch_unit_power_on() if self.power_control else {}
-        try:
-            self.each_unit(lambda session: self._power_on_unit(session, booting))
-        except UnitLost as silent:
-            if not self.power_control:
-                raise
-            # A unit that powered itself off (30 idle minutes, A.5) answers nothing until
-            # its power is cycled; every unit is being reset here, so the shared coil may go.
-            booting = self.cycle_unit_power(str(silent))
-            self.each_unit(
-                lambda session: self._power_on_unit(session, booting),
-                [s for s in self.sessions if not self.powered_on(s)],
-            )
-
-    def switch_unit_power_on(self) -> dict[int, PowerCame]:
-        """Power every unit; returns, for each slot whose power was off, its link's event
-        cursor from before and the instant of the switching: that unit boots now, and hears
-        nothing until its HELLO."""
-        off = [s for s in self.sessions if not self.table.unit_power(s.slot)]
-        at = time.monotonic()
-        booting = {s.slot: PowerCame(s.driver.event_cursor(), at) for s in off}
-        self.table.set_unit_power(True)
-        return booting
-
-    def cycle_unit_power(self, why: str) -> dict[int, PowerCame]:
-        """Off, a pause the units' supplies need, on: a real power-up with a new BOOT_ID.
-        Returns each slot's event cursor from before the power came back."""
-        self.timeline(f"unit power cycled through the table's coil: {why}")
-        self.table.set_unit_power(False)
-        time.sleep(POWER_OFF_PAUSE_S / self.time_scale)
-        return self.switch_unit_power_on()
-
-    def _power_on_unit(self, session: UnitSession, booting: Mapping[int, PowerCame]) -> None:
-        slot = session.slot
-        powered = booting.get(slot)
-        outcome, _ = self.through_lost_operations(
-            session,
-            "power-on",
-            lambda: session.driver.power_on(self.latitude_deg, powered=powered),
-            recover=False,
-        )
-        self.note_boot(slot, outcome.hello.boot_id)
-        self.record(
-            "unit",
-            slot=slot,
-            fields={
-                "serial": outcome.info.serial,
-                "firmware": outcome.info.firmware,
-                "time_to_first_north_s": outcome.time_to_first_north_s,
-                "first_north": outcome.auto_result,
-                "capabilities": message_fields(outcome.info)["capabilities"],
-                "self_test": {**self.unit(slot).self_test, "power_on": outcome.self_test},
-                "measuring": outcome.self_test is None or outcome.self_test["passed"],
-            },
-        )
-        self.observer.unit_identified(
-            self.elapsed(), slot, outcome.info.serial, outcome.info.firmware
-        )
-        self.timeline(f"first north after {outcome.time_to_first_north_s} s", slot)
-        self._keep_automatic(session, outcome.auto_result)
-
-    def _keep_automatic(self, session: UnitSession, result: dict[str, Any] | None) -> None:
-        """The automatic power-on result as the first orientation's measurement: the table
-        stood there from before the RESET that began it. Only at the unit's own sample time
-        (the automatic measurement's, ICD A.5), and only a VALID result of a unit that
-        measures; if the unit is lost meanwhile, the orientation is measured as any other."""
-        if self._power_on_at is None or self.plan.sample_s != UNIT_DEFAULT_SAMPLE_S:
-            return
-        if result is None or "VALID" not in result["flags"]:
-            return
-        if not self.unit(session.slot).measuring:
-            return
-        orientation, table = self._power_on_at
-        started = utc_now()
-        try:
-            kept = session.driver.outcome_of(result)
-        except OperationLost as lost:
-            self._record_loss(session, "automatic result", lost)
-            self.reestablish(session)
-            return
-        self.store(session, "orientation", orientation, 0, started, table, kept, 1, automatic=True)
-
-    def step_self_test(self) -> None:
-        pending = [s for s in self.sessions if "commanded" not in self.unit(s.slot).self_test]
-
-        def commanded(session: UnitSession) -> None:
-            report, _ = self.through_lost_operations(session, "self-test", session.driver.self_test)
-            unit = self.unit(session.slot)
-            self.record(
-                "unit",
-                slot=session.slot,
-                fields={
-                    "self_test": {**unit.self_test, "commanded": report},
-                    "measuring": unit.measuring and report["passed"],
-                },
-            )
-            if not report["passed"]:
-                self.unit_event(
-                    session.slot, "self_test", f"failed: {', '.join(report['faults'])}", "error"
-                )
-
-        if pending:  # a resumed run keeps the self-test it made
-            self.each_unit(commanded, pending)
-
-    def step_latitude_range(self) -> None:
-        latitude = self.plan.latitude_range.latitude_deg
-
-        def probe(session: UnitSession) -> None:
-            def probed() -> str:
-                answer = session.driver.probe_latitude(latitude)
-                session.driver.set_latitude(self.latitude_deg)
-                return answer
-
-            answer, _ = self.through_lost_operations(session, "latitude range", probed)
-            self.record("unit", slot=session.slot, fields={"latitude_range": answer})
-
-        pending = [s for s in self.sessions if self.unit(s.slot).latitude_range is None]
-        if pending:  # a resumed run keeps the answer it had
-            self.each_unit(probe, pending)
-
-    def step_orientations(self) -> None:
-        """The orientations block by block (balanced blocks under a sequential plan), a look
-        at every undecided unit after each; the batch ends once every unit is decided."""
-        orientations = self.orientations()
-        if not self._table_can_tilt():
-            for o in orientations:
-                if o.tilted:
-                    self.skip(f"orientation {o.index} {o.as_dict()}", "the table has no tilt axes")
-            orientations = [o for o in orientations if not o.tilted]
-        blocks = acceptance.blocks_of(self.plan, orientations)
-        design = acceptance.design_for(self.plan, len(orientations))
-        for number in range(len(blocks)):
-            visited: list[Orientation] = []
-            for orientation in travel_order(blocks[number], self.table_attitude()):
-                for repeat in range(self.plan.repeats):
-                    self.measure_orientation(orientation, repeat)
-                visited.append(orientation)
-                if self.plan.decision.sequential and len(visited) < len(blocks[number]):
-                    # A max error beyond its limit fails at once, without the block's end.
-                    self.look(design, [*blocks[:number], visited], last=False, beyond_max=True)
-                if self.all_decided():
-                    return
-            self.look(design, blocks[: number + 1], last=number == len(blocks) - 1)
-            if self.all_decided():
-                return
-
-    def all_decided(self) -> bool:
-        return all(acceptance.decided(self.unit(s.slot).decision) for s in self.active())
-
-    def measure_orientation(self, orientation: Orientation, repeat: int) -> None:
-        """Every unit that still needs a result here, until each has a valid one or its
-        retries are spent; a pass whose table moved is repeated for every unit in it."""
-        forced: list[UnitSession] = []
-        moved_passes = 0
-        while True:
-            pending = [
-                s for s in self.active() if s in forced or self._needs(s, orientation, repeat)
-            ]
-            if not pending:
-                return
-            records = self.measure_all(
-                pending, "orientation", orientation, repeat, self.plan.sample_s
-            )
-            forced = []
-            if any(acceptance.table_moved(record) for record in records):
-                moved_passes += 1
-                if moved_passes == TABLE_MOVED_ATTEMPTS:
-                    raise RunAborted(
-                        f"{self.table.url}: the table moved during {moved_passes} measurements "
-                        f"in a row at orientation {orientation.index} {orientation.as_dict()}"
-                    )
-                self.timeline(f"table moved during orientation {orientation.index}: repeated")
-                forced = pending
-
-    def _needs(self, session: UnitSession, orientation: Orientation, repeat: int) -> bool:
-        unit = self.unit(session.slot)
-        done = acceptance.at_orientation(unit.measurements, orientation.index, repeat)
-        if acceptance.decided(unit.decision):
-            return not done  # a decided unit's results are extra: no retries for them
-        still = [m for m in done if not acceptance.table_moved(m)]
-        if any(acceptance.is_valid(m) for m in still):
-            return False
-        return len(still) <= self.plan.decision.invalid_retries
-
-    def look(
-        self,
-        design: SequentialDesign,
-        blocks: Sequence[Sequence[Orientation]],
-        last: bool,
-        *,
-        beyond_max: bool = False,
-    ) -> None:
-        """Each undecided unit's decision after the blocks measured so far, recomputed from
-        its measurements look by look (a resumed run walks the same path). `beyond_max`:
-        inside a block, only for units with an error beyond the max limit (they fail)."""
-        limit = self.plan.limits.azimuth_max_abs_deg
-        for session in self.active():
-            unit = self.unit(session.slot)
-            if acceptance.decided(unit.decision):
-                continue
-            errors = acceptance.errors_of(unit.measurements)
-            if beyond_max and not any(abs(error) > limit for error in errors):
-                continue
-            path, stopped = acceptance.unit_path(
-                self.plan, design, unit.measurements, [{o.index for o in b} for b in blocks], last
-            )
-            record = acceptance.decision_record(self.plan, design, path, stopped)
-            self.record("unit", slot=session.slot, fields={"decision": record})
-            if stopped is not None:
-                self.timeline(
-                    f"decided {stopped['decision']} after {stopped['after']} orientations: "
-                    f"{stopped['reason']}",
-                    session.slot,
-                )
-
-    def step_motion(self) -> None:
-        motion = self.plan.motion
-        pending = self.not_yet_measured("motion")
-        if not pending:
-            return
-        here = self.table_attitude()
-        orientation = Orientation(-1, here["azimuth_deg"], here["pitch_deg"], here["roll_deg"])
-        self.timeline(f"table turning at {motion.rate_dps} deg/s")
-        self.table.start_rate(motion.rate_dps)
-        try:
-            self.each_unit(
-                lambda s: self.measure(s, "motion", orientation, 0, motion.sample_s, here), pending
-            )
-        finally:
-            if not self.table.stop():
-                raise TableError(f"{self.table.url}: STOP after the motion check not taken")
-
-    def step_tilt_alarm(self) -> None:
-        alarm = self.plan.tilt_alarm
-        if not self._table_can_tilt():
-            self.skip("tilt_alarm", "the table has no tilt axes")
-            return
-        pending = self.not_yet_measured("tilt_alarm")
-        if pending:
-            orientation = Orientation(-2, alarm.azimuth_deg, alarm.pitch_deg, alarm.roll_deg)
-            self.measure_all(pending, "tilt_alarm", orientation, 0, TILT_ALARM_SAMPLE_S)
+    def run(self, steps: Sequence[str] | None = None) -> None:
+        """The plan's steps (or `steps`), each from the registry, in order."""
+        for name in self.plan.steps if steps is None else steps:
+            self.timeline(f"step {name}")
+            registry.step(name).run(self)
 
     # ------------------------------------------------------------------ pieces
 
-    def orientations(self) -> list[Orientation]:
-        return [
-            Orientation(i, o.azimuth_deg, o.pitch_deg, o.roll_deg)
-            for i, o in enumerate(self.plan.orientation_list())
-        ]
-
-    def first_orientation(self) -> Orientation | None:
-        if "orientations" not in self.plan.steps:
-            return None
-        orientations = self.orientations()
-        level = [o for o in orientations if not o.tilted] or orientations
-        return level[0] if level else None
-
-    def _table_can_tilt(self) -> bool:
+    def table_can_tilt(self) -> bool:
         return self.table.has_axis("pitch") and self.table.has_axis("roll")
 
     def skip(self, what: str, reason: str) -> None:
@@ -601,14 +313,14 @@ class Sequencer:
             except OperationLost as lost:
                 lost_at = time.monotonic()
                 downtime_s = lost.downtime_s if isinstance(lost, PortReopened) else 0.0
-                self._record_loss(session, what, lost)
+                self.record_loss(session, what, lost)
                 if attempt == MEASUREMENT_ATTEMPTS:
                     raise RunAborted(
                         f"slot {session.slot}: {what} lost {attempt} times in a row: {lost}"
                     ) from None
                 attempt += 1
 
-    def _record_loss(self, session: UnitSession, what: str, lost: OperationLost) -> None:
+    def record_loss(self, session: UnitSession, what: str, lost: OperationLost) -> None:
         slot = session.slot
         if isinstance(lost, UnitRebooted):
             if session.driver.boot_id is not None:  # the boot that ended (a power-on's, too)

@@ -30,6 +30,7 @@ from bench.drivers.northfinder import RECONNECT_WINDOW_S, NorthFinder, open_unit
 from bench.drivers.ratetable import RateTable
 from bench.errors import BadInput, BenchError, RunAborted
 from bench.run import evaluate
+from bench.run import steps as registry
 from bench.run.checks import run_verdict
 from bench.run.emulated import emulator_for
 from bench.run.identity import ScannedSerialGuard, check_scanned_serials, scanned_serials
@@ -259,7 +260,10 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
                 [
                     serial_guard,
                     *build_observers(
-                        options, run_id, staging, _expected_measurements(plan, station)
+                        options,
+                        run_id,
+                        staging,
+                        registry.expected_measurements(plan, plan.steps, len(station.units)),
                     ),
                 ]
             )
@@ -425,13 +429,6 @@ def _final_run_dir(out_dir: Path, staging: Path, state: RunState) -> Path:
     final.parent.mkdir(parents=True, exist_ok=True)
     staging.replace(final)
     return final
-
-
-def _expected_measurements(plan: Plan, station: Station) -> int:
-    """How many measurements the plan makes on this station, for the progress bar."""
-    per_unit = len(plan.orientation_list()) * plan.repeats
-    per_unit += sum(step in plan.steps for step in ("motion", "tilt_alarm"))
-    return per_unit * len(station.units)
 
 
 def describe_failure(failure: BaseException) -> str:
