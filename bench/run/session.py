@@ -186,6 +186,35 @@ class Bench:
 Work = Callable[[Bench], None]
 
 
+@dataclass
+class _Inputs:
+    """What a run stands on, read and checked before anything is connected."""
+
+    options: RunOptions
+    resume_state: RunState | None
+    plan: Plan
+    station: Station
+    table_map: TableMap
+    scanned: list[str]
+
+
+@dataclass
+class _Connected:
+    """A run under way: its folder, journal, table, links and, once set up, its sequencer.
+    Each part is here as soon as it exists, so that what ends the run closes just those."""
+
+    run_id: str
+    staging: Path
+    table: RateTable
+    journal: Journal
+    state: RunState
+    facts: JournaledState
+    started_wall: float
+    drivers: list[NorthFinder] = field(default_factory=list)
+    observer: RunObserver = field(default_factory=RunObserver)
+    sequencer: Sequencer | None = None
+
+
 def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str, Any], Path]:
     """Connect, identify, journal, do `work`, judge, write every output; the table always stops.
 
@@ -193,6 +222,30 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     (verdict error, partial report written) and re-raised for the exit code.
     """
     started_wall = time.monotonic()
+    inputs = _read_inputs(options)
+    options = inputs.options
+    with (
+        stop_signals_raise() as signals,
+        emulator_for(options, inputs.station, inputs.table_map) as station,
+    ):
+        inputs = dataclasses.replace(inputs, station=station)
+        run = _open_run(inputs, signals, started_wall)
+        failure: BaseException | None = None
+        try:
+            _set_up(command, inputs, run)
+            _work_and_judge(inputs, run, work)
+        except BaseException as exc:
+            failure = exc
+        finally:
+            signals.defer()
+            stopped = _stop_table(run.table)
+        _end(run, stopped, failure)
+        return _write(options, run, failure)
+
+
+def _read_inputs(options: RunOptions) -> _Inputs:
+    """The resumed run's journal (if any), the plan, the station, the table map, the scanned
+    serials: bad input is found here, before anything is connected."""
     resume_state: RunState | None = None
     if options.resume is not None:
         resume_state = RunState()
@@ -207,158 +260,173 @@ def run_session(command: str, options: RunOptions, work: Work) -> tuple[dict[str
     table_map = load_table_map(station.table.map)
     check_plan_fits_table(plan, options.plan_path, table_map)
     scanned = scanned_serials(options.serials, station)
+    return _Inputs(options, resume_state, plan, station, table_map, scanned)
 
-    with stop_signals_raise() as signals, emulator_for(options, station, table_map) as station:
-        run_id = resume_state.header["run_id"] if resume_state else new_run_id()
-        staging = options.resume or options.out_dir / STAGING / run_id
-        _make_run_dir(staging)
-        table = RateTable(
-            station.table.url,
-            table_map,
-            device_id=station.table.device_id,
-            time_scale=station.time_scale,
-        )
-        journal = Journal(staging)
-        state = resume_state or RunState()
-        facts = JournaledState(journal, state, hold=signals.held)
-        record = facts.record
-        drivers: list[NorthFinder] = []
-        observer: RunObserver = RunObserver()
-        sequencer: Sequencer | None = None
-        run_dir = staging
-        failure: BaseException | None = None
 
-        try:
-            table.connect()
-            for unit in station.units:  # one by one: those opened are closed if one fails
-                drivers.append(
-                    open_unit(
-                        unit.port,
-                        unit.baudrate,
-                        slot=unit.slot,
-                        time_scale=station.time_scale,
-                        capture_dir=staging,
-                        reconnect_s=options.reconnect_s,
-                        reconnect_port=unit.reconnect_port,
-                    )
-                )
-            if resume_state is None:
-                # The copies first: a journal with a header is a run that can be resumed.
-                shutil.copyfile(options.plan_path, staging / "plan.toml")
-                shutil.copyfile(options.station_path, staging / "station.toml")
-                shutil.copyfile(station.table.map, staging / TABLE_MAP_COPY)
-                header = _report_header(run_id, command, station, table_map, plan, options)
-                record(
-                    "header",
-                    header=header,
-                    units=[{"slot": u.slot, "port": u.port} for u in station.units],
-                )
-            # The operator station follows (and can interrupt) the process running the run.
-            record("process", pid=os.getpid(), started=utc_now())
-            serial_guard = ScannedSerialGuard(scanned)
-            observer = ObserverGroup(
-                [
-                    serial_guard,
-                    *build_observers(
-                        options,
-                        run_id,
-                        staging,
-                        registry.expected_measurements(plan, plan.steps, len(station.units)),
-                    ),
-                ]
-            )
-            sessions = [
-                UnitSession(
-                    unit.slot,
-                    driver,
-                    evaluate.Geometry(
-                        station.table.north_offset_deg,
-                        unit.slot_offset_deg,
-                        table_map.axes.gimbal_chain,
-                    ),
-                )
-                for unit, driver in zip(station.units, drivers, strict=True)
-            ]
-            for session in sessions:
-                session.driver.notify = lambda level, text, slot=session.slot: (
-                    observer.protocol_event(time.monotonic() - started_wall, slot, level, text)
-                )
-                session.driver.on_state = lambda state_name, pct, slot=session.slot: (
-                    observer.unit_state(time.monotonic() - started_wall, slot, state_name, pct)
-                )
-            sequencer = Sequencer(
-                plan=plan,
-                table=table,
-                sessions=sessions,
-                facts=facts,
-                observer=observer,
-                spec=unit_spec(plan),
-                latitude_deg=station.latitude_deg,
+def _open_run(inputs: _Inputs, signals: Any, started_wall: float) -> _Connected:
+    """The run folder, its journal and the table's client (not yet connected)."""
+    options, station, resume_state = inputs.options, inputs.station, inputs.resume_state
+    run_id = resume_state.header["run_id"] if resume_state else new_run_id()
+    staging = options.resume or options.out_dir / STAGING / run_id
+    _make_run_dir(staging)
+    table = RateTable(
+        station.table.url,
+        inputs.table_map,
+        device_id=station.table.device_id,
+        time_scale=station.time_scale,
+    )
+    journal = Journal(staging)
+    state = resume_state or RunState()
+    facts = JournaledState(journal, state, hold=signals.held)
+    return _Connected(run_id, staging, table, journal, state, facts, started_wall)
+
+
+def _set_up(command: str, inputs: _Inputs, run: _Connected) -> None:
+    """Table and links connected, the header journalled, the observers, the sequencer."""
+    options, station = inputs.options, inputs.station
+    run.table.connect()
+    for unit in station.units:  # one by one: those opened are closed if one fails
+        run.drivers.append(
+            open_unit(
+                unit.port,
+                unit.baudrate,
+                slot=unit.slot,
                 time_scale=station.time_scale,
-                power_control=table_map.coils is not None,
-                started=started_wall,
+                capture_dir=run.staging,
+                reconnect_s=options.reconnect_s,
+                reconnect_port=unit.reconnect_port,
             )
-            serial_guard.sequencer = sequencer
-            prompts = OperatorPrompts(
-                [*station.prompts, *plan.prompts],
-                facts,
-                answerer_for(options.answers, staging, options.operator),
-            )
-            observer.run_started(state.report())
-            if resume_state is not None:
-                _replay_measurements(state, observer)
-                sequencer.reestablish_all()
-            # Nothing has moved yet: the operator's hands first, then the scanned serials.
-            prompts.ask("before_first_move")
-            check_scanned_serials(sequencer, scanned)
-            work(Bench(sequencer, station, plan, staging))
-            sequencer.judge()
-            prompts.ask("end")
-        except BaseException as exc:
-            failure = exc
-        finally:
-            signals.defer()
-            stopped = _stop_table(table)
-        # The units' links close first, so that a measurement still running on another
-        # thread ends now and cannot write to the journal after its end.
-        for driver in drivers:
-            with contextlib.suppress(Exception):
-                driver.close()
-        if sequencer is not None:
-            sequencer.close()
-        complete = failure is None
-        error = None if complete else describe_failure(failure)
-        if state.header:
-            what = "table stopped" if stopped else "table could not be told to stop"
-            record("timeline", entry={"t_wall_s": _since(started_wall), "slot": None, "what": what})
-        if sequencer is not None and not complete:
-            with contextlib.suppress(Exception):
-                sequencer.judge(ended_early=error)
-        unit_verdicts = [u.verdict for u in state.units.values()]
-        verdict = run_verdict(unit_verdicts) if complete else "error"
-        record(
-            "end",
-            verdict=verdict,
-            finished=utc_now(),
-            wall_s=_since(started_wall),
-            error=error,
-            complete=complete,
         )
-        journal.close()
-        table.close()
-        if not state.header:
-            # Nothing was started (the table or a port could not be opened): no report.
-            shutil.rmtree(staging, ignore_errors=True)
-            raise failure if failure is not None else RunAborted("run did not start")
-        if options.resume is None:
-            run_dir = _final_run_dir(options.out_dir, staging, state)
-        report = state.report()
-        write_outputs(report, run_dir, observer)
-        if failure is not None:
-            if isinstance(failure, KeyboardInterrupt):
-                raise Interrupted("interrupted") from None
-            raise failure
-        return report, run_dir
+    if inputs.resume_state is None:
+        # The copies first: a journal with a header is a run that can be resumed.
+        shutil.copyfile(options.plan_path, run.staging / "plan.toml")
+        shutil.copyfile(options.station_path, run.staging / "station.toml")
+        shutil.copyfile(station.table.map, run.staging / TABLE_MAP_COPY)
+        header = _report_header(
+            run.run_id, command, station, inputs.table_map, inputs.plan, options
+        )
+        run.facts.record(
+            "header",
+            header=header,
+            units=[{"slot": u.slot, "port": u.port} for u in station.units],
+        )
+    # The operator station follows (and can interrupt) the process running the run.
+    run.facts.record("process", pid=os.getpid(), started=utc_now())
+    serial_guard = ScannedSerialGuard(inputs.scanned)
+    expected = registry.expected_measurements(inputs.plan, inputs.plan.steps, len(station.units))
+    run.observer = ObserverGroup(
+        [serial_guard, *build_observers(options, run.run_id, run.staging, expected)]
+    )
+    run.sequencer = _sequencer(inputs, run)
+    serial_guard.sequencer = run.sequencer
+
+
+def _sequencer(inputs: _Inputs, run: _Connected) -> Sequencer:
+    """The units' sessions (their drivers telling the observers what they see) and the
+    sequencer that drives them."""
+    station, table_map, observer = inputs.station, inputs.table_map, run.observer
+    sessions = [
+        UnitSession(
+            unit.slot,
+            driver,
+            evaluate.Geometry(
+                station.table.north_offset_deg, unit.slot_offset_deg, table_map.axes.gimbal_chain
+            ),
+        )
+        for unit, driver in zip(station.units, run.drivers, strict=True)
+    ]
+    for session in sessions:
+        session.driver.notify = lambda level, text, slot=session.slot: observer.protocol_event(
+            time.monotonic() - run.started_wall, slot, level, text
+        )
+        session.driver.on_state = lambda state_name, pct, slot=session.slot: observer.unit_state(
+            time.monotonic() - run.started_wall, slot, state_name, pct
+        )
+    return Sequencer(
+        plan=inputs.plan,
+        table=run.table,
+        sessions=sessions,
+        facts=run.facts,
+        observer=observer,
+        spec=unit_spec(inputs.plan),
+        latitude_deg=station.latitude_deg,
+        time_scale=station.time_scale,
+        power_control=table_map.coils is not None,
+        started=run.started_wall,
+    )
+
+
+def _work_and_judge(inputs: _Inputs, run: _Connected, work: Work) -> None:
+    """The operator's prompts around the command's `work`, then every unit judged."""
+    sequencer = run.sequencer
+    assert sequencer is not None
+    station, plan = inputs.station, inputs.plan
+    prompts = OperatorPrompts(
+        [*station.prompts, *plan.prompts],
+        run.facts,
+        answerer_for(inputs.options.answers, run.staging, inputs.options.operator),
+    )
+    run.observer.run_started(run.state.report())
+    if inputs.resume_state is not None:
+        _replay_measurements(run.state, run.observer)
+        sequencer.reestablish_all()
+    # Nothing has moved yet: the operator's hands first, then the scanned serials.
+    prompts.ask("before_first_move")
+    check_scanned_serials(sequencer, inputs.scanned)
+    work(Bench(sequencer, station, plan, run.staging))
+    sequencer.judge()
+    prompts.ask("end")
+
+
+def _end(run: _Connected, stopped: bool, failure: BaseException | None) -> None:
+    """Links and threads closed, a run that ended early judged, the end journalled."""
+    # The units' links close first, so that a measurement still running on another
+    # thread ends now and cannot write to the journal after its end.
+    for driver in run.drivers:
+        with contextlib.suppress(Exception):
+            driver.close()
+    if run.sequencer is not None:
+        run.sequencer.close()
+    complete = failure is None
+    error = None if failure is None else describe_failure(failure)
+    record = run.facts.record
+    if run.state.header:
+        what = "table stopped" if stopped else "table could not be told to stop"
+        record("timeline", entry={"t_wall_s": _since(run.started_wall), "slot": None, "what": what})
+    if run.sequencer is not None and not complete:
+        with contextlib.suppress(Exception):
+            run.sequencer.judge(ended_early=error)
+    unit_verdicts = [u.verdict for u in run.state.units.values()]
+    record(
+        "end",
+        verdict=run_verdict(unit_verdicts) if complete else "error",
+        finished=utc_now(),
+        wall_s=_since(run.started_wall),
+        error=error,
+        complete=complete,
+    )
+    run.journal.close()
+    run.table.close()
+
+
+def _write(
+    options: RunOptions, run: _Connected, failure: BaseException | None
+) -> tuple[dict[str, Any], Path]:
+    """The final folder and every output; the failure that ended the run raised after."""
+    if not run.state.header:
+        # Nothing was started (the table or a port could not be opened): no report.
+        shutil.rmtree(run.staging, ignore_errors=True)
+        raise failure if failure is not None else RunAborted("run did not start")
+    run_dir = run.staging
+    if options.resume is None:
+        run_dir = _final_run_dir(options.out_dir, run.staging, run.state)
+    report = run.state.report()
+    write_outputs(report, run_dir, run.observer)
+    if failure is not None:
+        if isinstance(failure, KeyboardInterrupt):
+            raise Interrupted("interrupted") from None
+        raise failure
+    return report, run_dir
 
 
 def _stop_table(table: RateTable) -> bool:
