@@ -17,19 +17,15 @@ import dataclasses
 import json
 import sys
 import textwrap
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from bench import calibration as cal
-from bench import calibration_noise
-from bench.calibration_checks import CalibrationOutcome, StoredCalibration, calibration_checks
-from bench.errors import BadInput, RunAborted
-from bench.instruments import CalibrationNotStored, NorthFinderInstrument, UnitRefused
-from bench.model import UnitParams
+from bench.calibration_checks import CalibrationOutcome, calibration_checks
+from bench.defaults import FIXTURES
+from bench.errors import BadInput
 from bench.run import checks as c
-from bench.run import evaluate
-from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, options_from
+from bench.run.cli_options import DEFAULT_PLAN, CommandParser, add_station_options, options_from
 from bench.run.emulated import started_emulator
 from bench.run.outputs import check_lines, checks_table
 from bench.run.session import (
@@ -39,114 +35,29 @@ from bench.run.session import (
     run_session,
 )
 from bench.run.signals import stop_signals_raise
+from bench.run.steps import calibration_data, calibration_write
+from bench.run.steps.calibration_data import CalibrationRun
 from bench.run.verdict import accuracy_errors
-from protocol.messages import calibration_crc
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
-# Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
-FALLBACK_ACCEL_NOISE_G = 5e-5
-
-
-def per_sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.ChannelSigmas:
-    """1-sigma of one 1 Hz sample per channel: pooled over the unit's own samples if it
-    reported them (bench.calibration_noise), else the plan's spec."""
-    pooled = calibration_noise.pooled_sample_sigmas(records)
-    if pooled is not None:
-        return pooled
-    spec = UnitParams(
-        arw_dpsh=plan.unit_spec.arw_dpsh, accel_noise_g=FALLBACK_ACCEL_NOISE_G, sample_s=1.0
-    )
-    return cal.ChannelSigmas.from_unit_params(spec)
-
-
-def slow_noise_spec(plan: Any) -> calibration_noise.SlowNoiseSpec:
-    spec = plan.unit_spec
-    return calibration_noise.SlowNoiseSpec(
-        spec.bias_instability_dph, spec.rrw_dphph, spec.accel_bias_instability_g
-    )
-
-
-def observations(
-    records: Sequence[Mapping[str, Any]],
-    per_sample: cal.ChannelSigmas,
-    slow: calibration_noise.SlowNoiseSpec,
-    latitude: float,
-) -> list[cal.CalibrationObservation]:
-    """One observation per record, its sigmas for its own positions' sample count."""
-    return [
-        cal.CalibrationObservation(
-            raw=evaluate.raw_means(record["raw"]),
-            azimuth_deg=record["truth"]["azimuth_deg"],
-            pitch_deg=record["truth"]["pitch_deg"],
-            roll_deg=record["truth"]["roll_deg"],
-            latitude_deg=latitude,
-            sigma=calibration_noise.position_mean_sigmas(
-                per_sample, record["raw"][0]["samples"], slow
-            ),
-        )
-        for record in records
-    ]
-
-
-def store(driver: NorthFinderInstrument, eta_deg: float, mu_deg: float) -> StoredCalibration:
-    """SET_CAL and GET_CAL; a refusal or a read-back that differs is for the write check to
-    judge (exit 1), not the end of the run: the estimate is kept either way."""
-    expected = calibration_crc(eta_deg, mu_deg)
-    try:
-        read_back = driver.write_calibration(eta_deg, mu_deg)
-    except UnitRefused as exc:
-        return StoredCalibration(expected, None, str(exc))
-    except CalibrationNotStored as exc:
-        return StoredCalibration(expected, exc.reply, str(exc))
-    return StoredCalibration(
-        expected, read_back, f"GET_CAL holds what SET_CAL wrote (crc32 {expected:#010x})"
-    )
 
 
 def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
-    """Run the plan, estimate, optionally write, judge; returns calibration.json's content."""
+    """The plan's steps, then the calibration's (estimate; with `write`, SET_CAL and its
+    read-back), judged by the calibration's checks; returns calibration.json's content. The
+    database gets it through the run's observers."""
     sequencer = bench.sequencer
-    sequencer.run()
-    session = sequencer.sessions[0]
-    unit = sequencer.unit(session.slot)
-    records = [m for m in unit.measurements if m["step"] == "orientation" and m["raw"]]
-    if not records:
-        raise RunAborted("calibrate: no RAW data was collected")
-    per_sample = per_sample_sigmas(records, bench.plan)
-    slow = slow_noise_spec(bench.plan)
-    observed = observations(records, per_sample, slow, bench.station.latitude_deg)
-    try:
-        result = cal.estimate_calibration(observed)
-    except cal.GeometryError as exc:
-        raise BadInput(f"plan {bench.plan.name!r}: orientations: {exc}") from None
-    type_b = calibration_noise.MuTypeB.of(
-        bench.station.units[0].seating_sigma_deg,
-        [record["table"]["azimuth_deg"] for record in records],
-    )
-    document: dict[str, Any] = {
-        "serial": unit.serial,
-        "run_id": sequencer.state.header["run_id"],
-        **result.as_dict(),
-        "mu_uncertainty": type_b.uncertainty(result.mu_deg.sigma if result.mu_deg else None),
-        # The first orientation's (every orientation of a plan has the same sample count).
-        "channel_sigmas": dataclasses.asdict(observed[0].sigma),
-        "channel_sample_sigmas": dataclasses.asdict(per_sample),
-        "slow_noise_stated": dataclasses.asdict(slow),
-        "calibration_before": records[-1]["calibration"],
-        "written": None,
-    }
-    stored = None
-    if not result.eta_separable:
-        document["refused"] = result.message
-    elif write:
-        stored = store(session.driver, result.eta_deg.value, result.mu_deg.value)
-        if stored.verified:
-            document["written"] = {**stored.read_back, "verified": True}
-        what = "written and verified" if stored.verified else "not stored"
-        sequencer.unit_event(session.slot, "calibration", f"{what}: {stored.detail}")
-    checks = calibration_checks(CalibrationOutcome(result, stored, type_b))
+    steps = [*bench.plan.steps, calibration_data.STEP.name]
+    sequencer.run(steps)
+    calibration: CalibrationRun = sequencer.products[calibration_data.PRODUCT]
+    if write:
+        sequencer.run([calibration_write.STEP.name])
+    document = calibration.document
+    outcome = CalibrationOutcome(calibration.result, calibration.stored, calibration.type_b)
+    checks = calibration_checks(outcome)
     document["checks"] = [check.as_dict() for check in checks]
     document["verdict"] = c.verdict(checks)
+    sequencer.observer.calibrated(sequencer.sessions[0].slot, document)
     return document
 
 
@@ -162,7 +73,7 @@ def azimuth_summary(report: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _Parser(prog="northbench calibrate", description=__doc__)
+    parser = CommandParser(prog="northbench calibrate", description=__doc__)
     parser.add_argument("plan", nargs="?", type=Path, default=CALIBRATION_PLAN)
     parser.add_argument("--write", action="store_true", help="store eta and mu in the unit")
     parser.add_argument("--verify", action="store_true", help="then run the acceptance plan")
@@ -217,21 +128,6 @@ def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
         write_calibration_json(bench.run_dir, document)
 
     report, run_dir = run_session("calibrate", options, work)
-    from bench.db.store import open_results_db
-
-    with open_results_db(options.results_db) as db:
-        db.record_calibration(
-            report["run_id"],
-            document["serial"],
-            {
-                **document,
-                "sigma": {"eta_deg": document["eta_sigma_deg"], "mu_deg": document["mu_sigma_deg"]},
-                "crlb": {"eta_deg": document["eta_crlb_deg"], "mu_deg": document["mu_crlb_deg"]},
-                "crc32": (document["written"] or {}).get("crc32"),
-            },
-            written=bool(document["written"]),
-            checks=document["checks"],
-        )
     # The data run measured the unit before calibration: its acceptance checks are kept for
     # the record (the "before" of --verify), they are not the calibration's verdict.
     print_run(

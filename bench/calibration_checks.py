@@ -3,8 +3,9 @@ the model, and does the unit hold what was written.
 
 A calibration run measures a unit before its eta and mu are known, so that run's acceptance
 checks fail by design (an uncompensated eta moves every azimuth by eta/2); they stay in the
-data run's report. These checks judge the calibration instead. Each is declared once in
-CALIBRATION_CHECKS with its limit and judged into the acceptance checks' record
+data run's report. These checks judge the calibration instead. Each is declared once by its
+step (bench.run.steps.calibration_data, calibration_write), judged by its rule in RULES into
+the acceptance checks' record
 (`bench.run.checks.Check`), so the console, calibration.json and the database show both alike.
 """
 
@@ -19,6 +20,7 @@ from bench import calibration as cal
 from bench.calibration_noise import MuTypeB
 from bench.distributions import chi2_ppf
 from bench.run import checks as c
+from bench.run.steps import calibration_data, calibration_write
 
 # The estimator's sigma is the Cramer-Rao bound when its noise model holds (it is efficient);
 # it grows above the bound only when the residuals refute the noise model (the sigmas are then
@@ -148,15 +150,17 @@ def write_read_back(name: str, outcome: CalibrationOutcome) -> c.Check:
 
 Rule = Callable[[str, CalibrationOutcome], c.Check]
 
-# The checks in the order they are shown: name and rule.
-CALIBRATION_CHECKS: tuple[tuple[str, Rule], ...] = (
-    ("eta_sigma_deg", eta_sigma),
-    ("mu_sigma_deg", mu_sigma),
-    ("residual_chi2", residual_chi2),
-    ("outlier_orientations", outlier_orientations),
-    ("write_read_back", write_read_back),
-)
+# How each check the calibration's steps declare is judged.
+RULES: dict[str, Rule] = {
+    "eta_sigma_deg": eta_sigma,
+    "mu_sigma_deg": mu_sigma,
+    "residual_chi2": residual_chi2,
+    "outlier_orientations": outlier_orientations,
+    "write_read_back": write_read_back,
+}
+# The checks in the order they are shown: the estimate's, then the write's.
+CALIBRATION_CHECKS = (*calibration_data.CHECKS, *calibration_write.CHECKS)
 
 
 def calibration_checks(outcome: CalibrationOutcome) -> list[c.Check]:
-    return [rule(name, outcome) for name, rule in CALIBRATION_CHECKS]
+    return [RULES[spec.name](spec.name, outcome) for spec in CALIBRATION_CHECKS]

@@ -24,9 +24,16 @@ import numpy as np
 
 from bench import characterization as ch
 from bench.config.plan import CharacterizationLimits, load_plan
+from bench.defaults import FIXTURES
 from bench.errors import BadInput, RunAborted
 from bench.run import checks as c
-from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
+from bench.run.cli_options import (
+    DEFAULT_PLAN,
+    CommandParser,
+    add_station_options,
+    finish,
+    options_from,
+)
 from bench.run.observer import ObserverGroup, Record, RunObserver
 from bench.run.session import Bench, RunOptions, resolved_station, run_session
 
@@ -150,7 +157,7 @@ def acceptance_scatter(db: Any, serial: str, plan_name: str) -> dict[str, Any] |
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _Parser(prog="northbench characterize", description=__doc__)
+    parser = CommandParser(prog="northbench characterize", description=__doc__)
     parser.add_argument("plan", nargs="?", type=Path, default=CHARACTERIZATION_PLAN)
     parser.add_argument(
         "--acceptance-plan",

@@ -43,6 +43,9 @@ class RunObserver:
     def unit_finished(self, slot: int, unit: Record) -> None:
         """A unit's verdict, checks and statistics (the report's unit entry)."""
 
+    def calibrated(self, slot: int, calibration: Record) -> None:
+        """A unit's calibration (calibration.json's content), judged by its own checks."""
+
     def run_finished(self, report: Record) -> None:
         """The whole report, once, at the end (also after an abort)."""
 

@@ -27,6 +27,8 @@ class DatabaseWriter(RunObserver):
 
         self.db = open_results_db(target)
         self.run_id = ""
+        # The verdict the runs row gets, when not the report's (a calibration's).
+        self.verdict: str | None = None
 
     def run_started(self, header: Record) -> None:
         self.run_id = header["run_id"]
@@ -69,8 +71,33 @@ class DatabaseWriter(RunObserver):
         )
         self.db.record_checks(self.run_id, unit["serial"], unit["checks"], unit["verdict"])
 
+    def calibrated(self, slot: int, calibration: Record) -> None:
+        """The estimate's row with its checks; the run's verdict becomes the calibration's
+        (a calibration run's acceptance checks judge the unit before it, not the run)."""
+        self.db.record_calibration(
+            self.run_id,
+            calibration["serial"],
+            {
+                **calibration,
+                "sigma": {
+                    "eta_deg": calibration["eta_sigma_deg"],
+                    "mu_deg": calibration["mu_sigma_deg"],
+                },
+                "crlb": {
+                    "eta_deg": calibration["eta_crlb_deg"],
+                    "mu_deg": calibration["mu_crlb_deg"],
+                },
+                "crc32": (calibration["written"] or {}).get("crc32"),
+            },
+            written=bool(calibration["written"]),
+            checks=calibration["checks"],
+        )
+        self.verdict = calibration["verdict"]
+
     def run_finished(self, report: Record) -> None:
-        self.db.finish_run(self.run_id, report["verdict"], report["finished"])
+        complete = report.get("complete") and self.verdict is not None
+        verdict = self.verdict if complete else report["verdict"]
+        self.db.finish_run(self.run_id, verdict, report["finished"])
         self.db.close()
 
 

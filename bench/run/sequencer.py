@@ -61,6 +61,8 @@ class UnitSession:
     slot: int
     driver: NorthFinderInstrument
     geometry: evaluate.Geometry
+    # 1-sigma of how the unit's fixture seats it (deg): the calibration's type B on mu.
+    seating_sigma_deg: float = 0.0
 
 
 class Sequencer:
@@ -97,6 +99,8 @@ class Sequencer:
         # Checks a command judges beside the plan's own, per slot (characterize's noise
         # limits): they count in the unit's verdict like any other.
         self.added_checks: dict[int, list[Check]] = {}
+        # What a command's own steps produced for it (the calibration's estimate), by name.
+        self.products: dict[str, Any] = {}
         # The table is read back from the units' threads after each result.
         self._table_lock = threading.Lock()
 

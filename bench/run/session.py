@@ -332,6 +332,7 @@ def _sequencer(inputs: _Inputs, run: _Connected) -> Sequencer:
             evaluate.Geometry(
                 station.table.north_offset_deg, unit.slot_offset_deg, table_map.axes.gimbal_chain
             ),
+            unit.seating_sigma_deg,
         )
         for unit, driver in zip(station.units, run.drivers, strict=True)
     ]

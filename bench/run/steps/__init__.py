@@ -9,7 +9,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from bench.run.steps import latitude_range, motion, orientations, power_on, self_test, tilt_alarm
+from bench.run.steps import (
+    calibration_data,
+    calibration_write,
+    latitude_range,
+    motion,
+    orientations,
+    power_on,
+    self_test,
+    tilt_alarm,
+)
 from bench.run.steps.base import CheckSpec, Step
 
 STEPS: dict[str, Step] = {
@@ -21,6 +30,8 @@ STEPS: dict[str, Step] = {
         orientations.STEP,
         motion.STEP,
         tilt_alarm.STEP,
+        calibration_data.STEP,
+        calibration_write.STEP,
     )
 }
 # The names a plan's `steps` may list, in the registry's order.
