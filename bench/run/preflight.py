@@ -12,6 +12,7 @@ from bench.config.plan import Plan
 from bench.config.table_map import TableMap
 from bench.decision.blocks import balanced_blocks
 from bench.errors import BadInput
+from bench.run import steps as registry
 
 TILT_AXES = ("pitch", "roll")
 
@@ -29,13 +30,7 @@ def check_plan_fits_table(plan: Plan, plan_path: Path, table_map: TableMap) -> N
             balanced_blocks(reachable, plan.decision.block_size)
         except ValueError as problem:
             raise BadInput(f"{plan_path}: decision.block_size: {problem}") from None
-    targets = [
-        (f"orientation {index}", orientation)
-        for index, orientation in enumerate(plan.orientation_list())
-    ]
-    if plan.tilt_alarm is not None and "tilt_alarm" in plan.steps:
-        targets.append(("tilt_alarm", plan.tilt_alarm))
-    for where, target in targets:
+    for where, target in registry.table_targets(plan, plan.steps):
         for axis in TILT_AXES:
             if not table_map.has_axis(axis):
                 continue

@@ -60,3 +60,8 @@ def expected_measurements(plan: object, steps: Iterable[str], units: int) -> int
 def declared_checks() -> list[tuple[Step, CheckSpec]]:
     """Every declared check with its step, in the report's order."""
     return [(STEPS[name], spec) for name in REPORT_ORDER for spec in STEPS[name].checks]
+
+
+def table_targets(plan: object, steps: Iterable[str]) -> list[tuple[str, object]]:
+    """Every attitude `steps` send the table to, named as an error would name it."""
+    return [target for name in steps for target in STEPS[name].targets(plan)]

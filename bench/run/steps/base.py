@@ -36,6 +36,10 @@ class CheckSpec:
     statistic: str
     marginal: str = "never"
     needs_measuring: bool = True
+    # A plain limit check is judged from these alone (`limit_check`): the value judged, and
+    # the detail shown beside it.
+    value: Callable[[Judging], float | None] | None = None
+    detail: Callable[[Judging], str] = lambda j: ""
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,19 @@ class Judging:
     missing: Missing
 
 
+def limit_check(spec: CheckSpec, j: Judging) -> c.Check:
+    """A plain limit check: its `value` against the plan's limit named by `limit_key`."""
+    assert spec.value is not None and spec.limit_key is not None
+    return c.check_limit(
+        spec.name,
+        spec.value(j),  # type: ignore[arg-type]  # None: the unit gave nothing (a fail)
+        getattr(j.plan.limits, spec.limit_key),
+        spec.unit,
+        absolute=spec.comparison == "abs<=",
+        detail=spec.detail(j),
+    )
+
+
 @dataclass(frozen=True)
 class Step:
     """One step of a procedure.
@@ -59,7 +76,9 @@ class Step:
     `measures` are the `step` values of the measurement records it stores; `expected` how
     many measurements it makes per unit under a plan (the progress total); `checks` what it
     contributes to a unit's verdict and `judge` how they are judged (in `checks`' order);
-    `section`: the plan section of the step's own name it needs; `in_plan`: a plan may name it
+    `targets` the attitudes it sends the table to, named for an error (preflight checks them
+    against the table's travel); `section`: the plan section of the step's own name it needs;
+    `in_plan`: a plan may name it
     (the calibration's steps are added by `northbench calibrate`); `judged_always`: its checks
     are judged even when the plan does not name it (the self-test's reports come from the
     power-on too)."""
@@ -70,6 +89,7 @@ class Step:
     expected: Callable[[Any], int] = lambda plan: 0
     checks: tuple[CheckSpec, ...] = ()
     judge: Callable[[Judging], list[c.Check]] | None = None
+    targets: Callable[[Any], list[tuple[str, Any]]] = lambda plan: []
     section: str | None = None
     in_plan: bool = True
     judged_always: bool = False

@@ -3,7 +3,7 @@ checks (the plan's decision rule on the judged errors) and the results' own chec
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from bench.decision.rules import RuleResult
@@ -13,7 +13,7 @@ from bench.run import acceptance
 from bench.run import checks as c
 from bench.run.orientation import Orientation, plan_orientations
 from bench.run.orientation_order import travel_order
-from bench.run.steps.base import CheckSpec, Judging, Step
+from bench.run.steps.base import CheckSpec, Judging, Step, limit_check
 
 if TYPE_CHECKING:
     from bench.run.sequencer import Sequencer, UnitSession
@@ -125,6 +125,26 @@ def look(
 # ------------------------------------------------------------------ checks
 
 _BOUND = "the plan's rule: guarded, an upper confidence bound beyond the limit"
+
+
+def _max_abs(key: str) -> Callable[[Judging], float | None]:
+    return lambda j: j.statistics[key]["max_abs"]
+
+
+def _firmware_gap(j: Judging) -> float | None:
+    gaps = [
+        m["error"]["firmware_arithmetic_deg"]
+        for m in j.unit.measurements
+        if m["error"]["firmware_arithmetic_deg"] is not None
+    ]
+    return max(gaps) if gaps else None
+
+
+def _latitude_gap(j: Judging) -> float:
+    used = [m["measured"]["latitude_deg"] for m in acceptance.judged(j.unit.measurements)]
+    return max(abs(value - j.latitude_deg) for value in used)
+
+
 CHECKS = (
     CheckSpec(
         "azimuth_rms_deg", "deg", "<=", "azimuth_rms_deg", "RMS of the azimuth errors", _BOUND
@@ -133,14 +153,30 @@ CHECKS = (
         "azimuth_max_abs_deg", "deg", "<=", "azimuth_max_abs_deg", "largest |azimuth error|", _BOUND
     ),
     CheckSpec("azimuth_mean_deg", "deg", "abs<=", "azimuth_mean_deg", "mean azimuth error", _BOUND),
-    CheckSpec("pitch_max_abs_deg", "deg", "<=", "pitch_max_abs_deg", "largest |pitch error|"),
-    CheckSpec("roll_max_abs_deg", "deg", "<=", "roll_max_abs_deg", "largest |roll error|"),
+    CheckSpec(
+        "pitch_max_abs_deg",
+        "deg",
+        "<=",
+        "pitch_max_abs_deg",
+        "largest |pitch error|",
+        value=_max_abs("pitch_deg"),
+    ),
+    CheckSpec(
+        "roll_max_abs_deg",
+        "deg",
+        "<=",
+        "roll_max_abs_deg",
+        "largest |roll error|",
+        value=_max_abs("roll_deg"),
+    ),
     CheckSpec(
         "firmware_arithmetic_deg",
         "deg",
         "<=",
         "firmware_arithmetic_deg",
         "largest gap between the unit's answer and ICD part C recomputed from its RAW",
+        value=_firmware_gap,
+        detail=lambda j: "unit's answer against ICD part C recomputed from its RAW",
     ),
     CheckSpec(
         "valid_results",
@@ -154,7 +190,9 @@ CHECKS = (
         "deg",
         "<=",
         "latitude_used_deg",
-        "largest gap between a RESULT's latitude and the station's",
+        "largest gap between a judged RESULT's latitude and the station's",
+        value=_latitude_gap,
+        detail=lambda j: f"RESULT latitude against the station's {j.latitude_deg:g} deg",
     ),
 )
 ACCURACY_CHECKS = tuple(spec.name for spec in CHECKS)
@@ -227,44 +265,18 @@ def _valid_results(unit: UnitState, limits: Any) -> c.Check:
     )
 
 
-def _latitude_used(unit: UnitState, latitude_deg: float, limits: Any) -> c.Check:
-    used = [m["measured"]["latitude_deg"] for m in acceptance.judged(unit.measurements)]
-    gap = max(abs(value - latitude_deg) for value in used)
-    return c.check_limit(
-        "latitude_used_deg",
-        gap,
-        limits.latitude_used_deg,
-        "deg",
-        detail=f"RESULT latitude against the station's {latitude_deg:g} deg",
-    )
-
-
 def judge(j: Judging) -> list[c.Check]:
+    """The rule's azimuth checks and the results' count need the rule and the records; the
+    rest are plain limit checks, judged from their declarations."""
     unit, plan = j.unit, j.plan
-    limits = plan.limits
-    azimuth, pitch, roll = (j.statistics[k] for k in ("azimuth_deg", "pitch_deg", "roll_deg"))
-    if azimuth["n"] == 0:
+    if j.statistics["azimuth_deg"]["n"] == 0:
         checks = [j.missing(name, "no valid orientation measurement") for name in ACCURACY_CHECKS]
-        return [_valid_results(unit, limits) if ch.name == "valid_results" else ch for ch in checks]
-    firmware = [
-        m["error"]["firmware_arithmetic_deg"]
-        for m in unit.measurements
-        if m["error"]["firmware_arithmetic_deg"] is not None
-    ]
-    return [
-        *azimuth_checks(plan, unit),
-        c.check_limit("pitch_max_abs_deg", pitch["max_abs"], limits.pitch_max_abs_deg, "deg"),
-        c.check_limit("roll_max_abs_deg", roll["max_abs"], limits.roll_max_abs_deg, "deg"),
-        c.check_limit(
-            "firmware_arithmetic_deg",
-            max(firmware) if firmware else None,
-            limits.firmware_arithmetic_deg,
-            "deg",
-            detail="unit's answer against ICD part C recomputed from its RAW",
-        ),
-        _valid_results(unit, limits),
-        _latitude_used(unit, j.latitude_deg, limits),
-    ]
+        return [
+            _valid_results(unit, plan.limits) if ch.name == "valid_results" else ch for ch in checks
+        ]
+    special = {check.name: check for check in azimuth_checks(plan, unit)}
+    special["valid_results"] = _valid_results(unit, plan.limits)
+    return [special.get(spec.name) or limit_check(spec, j) for spec in CHECKS]
 
 
 STEP = Step(
@@ -274,4 +286,7 @@ STEP = Step(
     expected=lambda plan: len(plan.orientation_list()) * plan.repeats,
     checks=CHECKS,
     judge=judge,
+    targets=lambda plan: [
+        (f"orientation {index}", o) for index, o in enumerate(plan.orientation_list())
+    ],
 )

@@ -43,5 +43,6 @@ STEP = Step(
     expected=lambda plan: 1,
     checks=CHECKS,
     judge=judge,
+    targets=lambda plan: [("tilt_alarm", plan.tilt_alarm)],
     section="tilt_alarm",
 )
