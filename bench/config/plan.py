@@ -102,7 +102,8 @@ class TiltAlarmStep(StrictModel):
 
     azimuth_deg: Heading = 0.0
     pitch_deg: TableTilt = 0.0
-    roll_deg: TableTilt = 0.0
+    # Validated when left out too: an empty [tilt_alarm] would tilt nothing.
+    roll_deg: TableTilt = Field(default=0.0, validate_default=True)
 
     @field_validator("roll_deg")
     @classmethod
