@@ -47,6 +47,7 @@ from pydantic_core import PydanticCustomError
 from bench.config.loader import Heading, StrictModel, load_toml
 from bench.config.prompts import Prompt
 from bench.model import UnitSpec
+from bench.run.steps import PLAN_STEPS, STEPS_WITH_SECTION
 
 UNIT_DEFAULT_SAMPLE_S = 50.0
 """ICD A.5: the unit's default sample time per position."""
@@ -55,9 +56,8 @@ TILT_ALARM_DEG = 15.0
 UNIT_LATITUDE_LIMIT_DEG = 80.0
 """ICD A.3: SET_LATITUDE accepts -80..80."""
 
-StepName = Literal[
-    "power_on", "self_test", "latitude_range", "orientations", "motion", "tilt_alarm"
-]
+# The registry of steps says which a plan may name (and in which order an error lists them).
+StepName = Literal[PLAN_STEPS]  # type: ignore[valid-type]
 TableTilt = Annotated[float, Field(ge=-30, le=30)]  # ICD part B: pitch and roll travel
 SampleSeconds = Annotated[float, Field(ge=1, le=600)]  # ICD A.3: MEASURE 1000..600000 ms
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -111,7 +111,8 @@ class TiltAlarmStep(StrictModel):
 
     azimuth_deg: Heading = 0.0
     pitch_deg: TableTilt = 0.0
-    roll_deg: TableTilt = 0.0
+    # Validated when left out too: an empty [tilt_alarm] would tilt nothing.
+    roll_deg: TableTilt = Field(default=0.0, validate_default=True)
 
     @field_validator("roll_deg")
     @classmethod
@@ -242,10 +243,6 @@ class Characterization(StrictModel):
     acceptance_sample_s: SampleSeconds = UNIT_DEFAULT_SAMPLE_S
 
 
-# Steps that read a section of their own name.
-_STEPS_WITH_SECTION = ("motion", "tilt_alarm", "latitude_range")
-
-
 class Plan(StrictModel):
     schema_: Literal["northbench.plan/1"] = Field(alias="schema")
     name: str = Field(min_length=1)
@@ -278,7 +275,7 @@ class Plan(StrictModel):
     def _steps_have_what_they_need(cls, steps: list[str], info: ValidationInfo) -> list[str]:
         if len(set(steps)) != len(steps):
             raise PydanticCustomError("duplicate_step", "each step may appear only once")
-        for step in _STEPS_WITH_SECTION:
+        for step in STEPS_WITH_SECTION:
             if step in steps and info.data.get(step) is None:
                 raise PydanticCustomError(
                     "missing_section", "step '{step}' needs a [{step}] section", {"step": step}

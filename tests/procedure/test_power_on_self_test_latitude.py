@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from bench.fakes import Fault, TableConfig, UnitConfig
 from tests.procedure import harness as h
 
@@ -120,11 +118,6 @@ def test_a_unit_the_table_powers_boots_when_the_power_comes(run_dir: Path):
     assert rig.report()["verdict"] == "pass"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 12: a check whose step is not in the plan is dropped (the accuracy checks "
-    "without 'orientations', time_to_first_north_s without 'power_on'), not shown as skipped",
-)
 def test_every_check_is_shown_skipped_when_its_step_is_not_in_the_plan(run_dir: Path):
     report = h.run_plan(run_dir, h.plan(steps=["self_test", "motion"])).report()
     names = {c["name"] for c in h.unit_report(report)["checks"]}
