@@ -28,6 +28,7 @@ from bench.errors import BadInput, RunAborted
 from bench.run import checks as c
 from bench.run.cli import DEFAULT_PLAN, FIXTURES, _Parser, add_station_options, finish, options_from
 from bench.run.observer import ObserverGroup, Record, RunObserver
+from bench.run.records import MeasurementRecord
 from bench.run.session import Bench, RunOptions, resolved_station, run_session
 
 CHARACTERIZATION_PLAN = FIXTURES / "plans" / "characterization.toml"
@@ -89,9 +90,9 @@ def noise_checks(
     return found
 
 
-def temperature(records: Sequence[Mapping[str, Any]]) -> dict[str, float | None]:
+def temperature(records: Sequence[MeasurementRecord]) -> dict[str, float | None]:
     """The unit's temperature over the record (RAW's per-position temperature)."""
-    values = [p["temperature_c"] for r in records for p in r["raw"] or []]
+    values = [p["temperature_c"] for r in records for p in r.raw or []]
     if not values:
         return {"min_c": None, "max_c": None, "mean_c": None}
     return {"min_c": min(values), "max_c": max(values), "mean_c": float(np.mean(values))}
@@ -115,7 +116,7 @@ def characterize(bench: Bench, acceptance_plan: Path) -> dict[str, Any]:
     channels = ch.characterize_channels(journal.records)
     checks = noise_checks(channels, plan.characterization.limits)
     sequencer.added_checks[session.slot] = checks
-    measured = [m for m in unit.measurements if m["step"] == "orientation" and m["raw"]]
+    measured = [m for m in unit.measurements if m.step == "orientation" and m.raw]
     floor = ch.azimuth_floor(
         channels, plan.characterization.acceptance_sample_s, bench.station.latitude_deg
     )

@@ -22,13 +22,15 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal, get_args
 from urllib.parse import urlsplit
 
 from bench.errors import BadInput
+from bench.run.checks import Check
 from bench.run.observer import Record, RunObserver
+from bench.run.records import MeasurementRecord, UnitRecord
 from protocol.messages import SENSOR_CHANNELS
 
 Mode = Literal["file", "spawn", "connect", "off"]
@@ -216,36 +218,32 @@ class RerunRecorder(RunObserver):
     def protocol_event(self, t_s: float, slot: int, level: str, text: str) -> None:
         self._text(t_s, slot, None, text, LOG_LEVELS.get(level.lower(), "INFO"))
 
-    def measurement(self, t_s: float, slot: int, record: Record) -> None:
+    def measurement(self, t_s: float, slot: int, record: MeasurementRecord) -> None:
         if self._rec is None:
             return
         import rerun as rr
 
         self._ensure_slot(slot)
-        index = int(record["index"])
+        index = record.index
         self._at(t_s, index)
         rec, base = self._rec, f"units/{slot}"
-        error = record.get("error") or {}
         for key in ANGLES:
-            if error.get(key) is not None:
-                rec.log(f"{base}/error/{key}", rr.Scalars(error[key]))
-        predicted = record.get("predicted") or {}
-        mean, sigma = predicted.get("mean_deg"), predicted.get("sigma_deg")
+            if record.error[key] is not None:
+                rec.log(f"{base}/error/{key}", rr.Scalars(record.error[key]))
+        mean, sigma = record.predicted["mean_deg"], record.predicted["sigma_deg"]
         if mean is not None and sigma is not None:
             rec.log(f"{base}/predicted/mean_deg", rr.Scalars(mean))
             rec.log(f"{base}/predicted/upper_deg", rr.Scalars(mean + sigma))
             rec.log(f"{base}/predicted/lower_deg", rr.Scalars(mean - sigma))
-        for position, raw in enumerate(record.get("raw") or []):
+        for position, raw in enumerate(record.raw or []):
             for key in RAW_FIELDS:
                 rec.log(f"{base}/raw/p{position}/{key}", rr.Scalars(raw[key]))
-        for name in ("truth", "measured"):
-            angles = [(record.get(name) or {}).get(key) for key in ANGLES]
+        for name, attitude in (("truth", record.truth), ("measured", record.measured)):
+            angles = [attitude[key] for key in ANGLES]
             if None not in angles:
                 rotation = rr.Quaternion(xyzw=quaternion_xyzw(*angles))
                 rec.log(f"world/unit_{slot}/{name}", rr.Transform3D(rotation=rotation))
-        measured = record.get("measured") or {}
-        flags = measured.get("flags") or []
-        level = "INFO" if "VALID" in flags else "WARN"
+        level = "INFO" if "VALID" in record.measured["flags"] else "WARN"
         self._text(t_s, slot, index, _measurement_line(record), level)
 
     def samples(self, slot: int, result_id: int, position: int, samples: Sequence[Record]) -> None:
@@ -267,23 +265,21 @@ class RerunRecorder(RunObserver):
                 columns=rr.Scalars.columns(scalars=[float(s[key]) for s in samples]),
             )
 
-    def unit_finished(self, slot: int, unit: Record) -> None:
+    def unit_finished(self, slot: int, unit: UnitRecord) -> None:
         if self._rec is None:
             return
         import rerun as rr
 
         self._at(self._now)
-        for check in unit.get("checks", []):
-            name = rr.escape_entity_path_part(str(check["name"]))
-            for key in ("value", "limit"):
-                number = check.get(key)
+        for check in unit.checks:
+            name = rr.escape_entity_path_part(str(check.name))
+            for key, number in (("value", check.value), ("limit", check.limit)):
                 if isinstance(number, int | float) and not isinstance(number, bool):
                     self._rec.log(f"units/{slot}/checks/{name}/{key}", rr.Scalars(number))
-            level = CHECK_LEVELS.get(check["outcome"], "INFO")
+            level = CHECK_LEVELS.get(check.outcome, "INFO")
             self._text(self._now, slot, None, _check_line(check), level)
-        verdict = unit.get("verdict", "?")
-        level = CHECK_LEVELS.get(verdict, "INFO")
-        self._text(self._now, slot, None, f"unit verdict: {str(verdict).upper()}", level)
+        level = CHECK_LEVELS.get(unit.verdict, "INFO")
+        self._text(self._now, slot, None, f"unit verdict: {unit.verdict.upper()}", level)
 
     def run_finished(self, report: Record) -> None:
         if self._rec is None:
@@ -414,26 +410,25 @@ def _listening(port: int) -> bool:
         return probe.connect_ex(("127.0.0.1", port)) == 0
 
 
-def _measurement_line(record: Mapping[str, Any]) -> str:
-    orientation = record.get("orientation") or {}
-    commanded = " / ".join(_number(orientation.get(key), 1) for key in ANGLES)
-    error = (record.get("error") or {}).get("azimuth_deg")
-    predicted = record.get("predicted") or {}
-    flags = " ".join((record.get("measured") or {}).get("flags") or []) or "no flags"
+def _measurement_line(record: MeasurementRecord) -> str:
+    commanded = " / ".join(_number(record.orientation[key], 1) for key in ANGLES)
+    error = record.error["azimuth_deg"]
+    predicted = record.predicted
+    flags = " ".join(record.measured["flags"]) or "no flags"
     return (
-        f"measurement {record.get('index')} ({record.get('step')}) at {commanded} deg: "
-        f"azimuth error {_number(error, 4)} deg, predicted {_number(predicted.get('mean_deg'), 4)}"
-        f" ± {_number(predicted.get('sigma_deg'), 4)} deg; {flags}"
+        f"measurement {record.index} ({record.step}) at {commanded} deg: "
+        f"azimuth error {_number(error, 4)} deg, predicted {_number(predicted['mean_deg'], 4)}"
+        f" ± {_number(predicted['sigma_deg'], 4)} deg; {flags}"
     )
 
 
-def _check_line(check: Mapping[str, Any]) -> str:
-    unit = check.get("unit") or ""
+def _check_line(check: Check) -> str:
+    unit = check.unit or ""
     line = (
-        f"check {check.get('name')}: {str(check.get('outcome')).upper()}, value "
-        f"{check.get('value')} {unit}, limit {check.get('comparison')} {check.get('limit')} {unit}"
+        f"check {check.name}: {check.outcome.upper()}, value "
+        f"{check.value} {unit}, limit {check.comparison} {check.limit} {unit}"
     )
-    return f"{line} ({check['detail']})" if check.get("detail") else line
+    return f"{line} ({check.detail})" if check.detail else line
 
 
 def _number(value: Any, decimals: int) -> str:

@@ -12,7 +12,7 @@ import csv
 import os
 from collections.abc import Mapping, Sequence
 from datetime import date, datetime
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from bench.db.backend import Backend, ResultsDBError, connect_backend, describe_target
 from bench.db.columns import (
@@ -32,6 +32,10 @@ from bench.db.columns import (
 from bench.db.schema import migrate
 from bench.errors import BadInput
 from protocol.closing import Closing
+
+if TYPE_CHECKING:
+    from bench.run.checks import Check
+    from bench.run.records import MeasurementRecord
 
 RUN_KEYS = (
     "run_id",
@@ -172,15 +176,19 @@ class ResultsDB(Closing):
                 upsert_sql("run_units", tuple(row), ("run_id", "slot")), tuple(row.values())
             )
 
-    def record_measurement(self, run_id: str, serial: str, record: Mapping[str, Any]) -> None:
-        """One measurement record, committed at once; re-writing (run, serial, index) replaces."""
-        index = record.get("index")
+    def record_measurement(self, run_id: str, serial: str, record: MeasurementRecord) -> None:
+        """One measurement record, committed at once; re-writing (run, serial, index) replaces.
+        Its columns are read from its report.json form, which `record_json` keeps whole."""
+        # Imported here: the records bring numpy, which `northbench results` never needs.
+        from bench.run.records import to_json
+
+        index = record.index
         if isinstance(index, bool) or not isinstance(index, int):
             raise ValueError(f"measurement record: index must be an int, not {index!r}")
-        if record.get("serial") not in (None, serial):
-            raise ValueError(f"measurement record: serial {record['serial']!r} != {serial!r}")
+        if record.serial != serial:
+            raise ValueError(f"measurement record: serial {record.serial!r} != {serial!r}")
         row = {"run_id": run_id, "serial": serial, "record_index": index}
-        row |= flatten(record, MEASUREMENT_FIELDS)
+        row |= flatten(to_json(record), MEASUREMENT_FIELDS)
         sql = upsert_sql("measurements", tuple(row), ("run_id", "serial", "record_index"))
         self._backend.execute(sql, tuple(row.values()))
 
@@ -188,7 +196,7 @@ class ResultsDB(Closing):
         self,
         run_id: str,
         serial: str,
-        checks: Sequence[Mapping[str, Any]],
+        checks: Sequence[Check],
         verdict: str,
     ) -> None:
         """A unit's check records and verdict; they replace whatever this run had before."""
@@ -205,12 +213,15 @@ class ResultsDB(Closing):
             self._insert_checks("checks", run_id, serial, checks)
 
     def _insert_checks(
-        self, table: str, run_id: str, serial: str, checks: Sequence[Mapping[str, Any]]
+        self, table: str, run_id: str, serial: str, checks: Sequence[Check | Mapping[str, Any]]
     ) -> None:
-        """Check records into `checks` or `calibration_checks` (this module's names only)."""
+        """Check records (or their JSON, as a calibration document holds them) into `checks`
+        or `calibration_checks` (this module's names only)."""
+        from bench.run.records import to_json  # here, as in record_measurement
+
         for position, check in enumerate(checks):
             row = {"run_id": run_id, "serial": serial, "position": position}
-            row |= flatten(check, CHECK_FIELDS)
+            row |= flatten(to_json(check), CHECK_FIELDS)
             if row["name"] is None:
                 raise ValueError(f"check record {position}: name is required")
             self._backend.execute(insert_sql(table, tuple(row)), tuple(row.values()))

@@ -19,14 +19,16 @@ from markupsafe import Markup
 
 from bench.report import printable_tree
 from bench.report.svg import BandPoint, band_scatter, decision_path, histogram
+from bench.run.records import MeasurementRecord, UnitRecord, run_from_json
 
 TEMPLATE = "report.html.j2"
 
 
 def render_html(report: Mapping[str, Any]) -> str:
-    """The report (a report.json document, schema northbench.report/1) as an HTML page."""
-    safe = printable_tree(dict(report))
-    plots = {unit["slot"]: unit_plots(unit) for unit in safe.get("units", [])}
+    """The report (a report.json document, schema northbench.report/1) as an HTML page; it
+    is read strictly into its records (bench.run.records), which the template reads."""
+    safe = run_from_json(printable_tree(dict(report)))
+    plots = {unit.slot: unit_plots(unit) for unit in safe.units}
     return _environment().get_template(TEMPLATE).render(report=safe, plots=plots)
 
 
@@ -36,10 +38,10 @@ def write_html(report: Mapping[str, Any], path: Path) -> Path:
     return path
 
 
-def unit_plots(unit: Mapping[str, Any]) -> dict[str, Markup]:
+def unit_plots(unit: UnitRecord) -> dict[str, Markup]:
     """Azimuth error against heading and against tilt, with the predicted band; its histogram."""
-    rows = [row for row in map(plot_row, unit.get("measurements", [])) if row is not None]
-    slot = unit.get("slot")
+    rows = [row for row in map(plot_row, unit.measurements) if row is not None]
+    slot = unit.slot
     by_heading = [BandPoint(r["heading"], r["error"], r["band"], r["label"]) for r in rows]
     by_tilt = [BandPoint(r["tilt"], r["error"], r["band"], r["label"]) for r in rows]
     predicted = [(r["mean"], r["sigma"]) for r in rows if r["band"]]
@@ -66,7 +68,7 @@ def unit_plots(unit: Mapping[str, Any]) -> dict[str, Markup]:
             x_label="azimuth error [deg]",
         ),
         "decision": decision_path(
-            (unit.get("decision") or {}).get("path") or [],
+            (unit.decision or {}).get("path") or [],
             title=f"Slot {slot}: sequential test after each block",
         ),
     }
@@ -78,18 +80,17 @@ def tilt_deg(pitch_deg: float, roll_deg: float) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, cosine))))
 
 
-def plot_row(measurement: Mapping[str, Any]) -> dict[str, Any] | None:
+def plot_row(measurement: MeasurementRecord) -> dict[str, Any] | None:
     """The numbers one measurement puts on the plots, or None when it has no azimuth error."""
-    error = (measurement.get("error") or {}).get("azimuth_deg")
-    truth = measurement.get("truth") or {}
-    heading, pitch, roll = (truth.get(k) for k in ("azimuth_deg", "pitch_deg", "roll_deg"))
+    error = measurement.error["azimuth_deg"]
+    truth = measurement.truth
+    heading, pitch, roll = (truth[k] for k in ("azimuth_deg", "pitch_deg", "roll_deg"))
     if error is None or heading is None or pitch is None or roll is None:
         return None
-    predicted = measurement.get("predicted") or {}
-    mean, sigma = predicted.get("mean_deg"), predicted.get("sigma_deg")
+    mean, sigma = measurement.predicted["mean_deg"], measurement.predicted["sigma_deg"]
     band = (mean - sigma, mean + sigma) if mean is not None and sigma is not None else None
     label = (
-        f"#{measurement.get('index')} heading {heading:.1f}° pitch {pitch:.1f}° roll {roll:.1f}°:"
+        f"#{measurement.index} heading {heading:.1f}° pitch {pitch:.1f}° roll {roll:.1f}°:"
         f" error {error:+.4f}°"
     )
     if band:

@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from bench.report import printable_tree
+from bench.run.checks import Check
+from bench.run.records import RunRecord, UnitRecord, run_from_json
 
 _TAGS_COUNTED = {"failures": "failure", "errors": "error", "skipped": "skipped"}
 
@@ -29,18 +31,19 @@ CALIBRATION_DATA_RUN = "calibration data run, not the calibration's verdict (see
 
 
 def junit_tree(report: Mapping[str, Any]) -> ET.ElementTree:
-    """The report (schema northbench.report/1) as a <testsuites> tree."""
+    """The report (schema northbench.report/1, read strictly into its records) as a
+    <testsuites> tree."""
     # Class names keep only [0-9A-Za-z_] of the plan's name: made from the name as written.
     plan_as_written = str(report["plan"]["name"])
-    report = printable_tree(dict(report))
-    plan = str(report["plan"]["name"])
-    root = ET.Element("testsuites", {"name": f"northbench {plan} {report['run_id']}"})
-    for unit in report.get("units", []):
-        root.append(_unit_suite(report, unit, plan, classname(plan_as_written, unit["slot"])))
-    if report.get("error") or report.get("complete") is False:
-        root.append(_run_suite(report))
+    run = run_from_json(printable_tree(dict(report)))
+    plan = str(run.plan["name"])
+    root = ET.Element("testsuites", {"name": f"northbench {plan} {run.run_id}"})
+    for unit in run.units:
+        root.append(_unit_suite(run, unit, plan, classname(plan_as_written, unit.slot)))
+    if run.error or run.complete is False:
+        root.append(_run_suite(run))
     _count(root, root.findall("testsuite/testcase"))
-    root.set("time", _seconds(report.get("wall_s")))
+    root.set("time", _seconds(run.wall_s))
     return ET.ElementTree(root)
 
 
@@ -58,59 +61,56 @@ def classname(plan: str, slot: int) -> str:
     return f"northbench.{re.sub(r'[^0-9A-Za-z_]+', '_', plan).strip('_') or 'plan'}.slot{slot}"
 
 
-def failure_message(check: Mapping[str, Any]) -> str:
-    value, limit, unit = check.get("value"), check.get("limit"), check.get("unit") or ""
-    unit = f" {unit}" if unit else ""
-    comparison = check.get("comparison")
-    if comparison == "==":
+def failure_message(check: Check) -> str:
+    value, limit = check.value, check.limit
+    unit = f" {check.unit}" if check.unit else ""
+    if check.comparison == "==":
         return f"value {value} differs from expected {limit}"
-    if comparison == "abs<=":
+    if check.comparison == "abs<=":
         return f"|value| {_number(value)}{unit} exceeds limit {_number(limit)}{unit}"
     return f"value {_number(value)}{unit} exceeds limit {_number(limit)}{unit}"
 
 
-def _judged(check: Mapping[str, Any]) -> str:
-    unit = f" {check['unit']}" if check.get("unit") else ""
-    value, limit = _number(check.get("value")), _number(check.get("limit"))
-    return f"value {value}{unit}, limit {check.get('comparison')} {limit}{unit}"
+def _judged(check: Check) -> str:
+    unit = f" {check.unit}" if check.unit else ""
+    value, limit = _number(check.value), _number(check.limit)
+    return f"value {value}{unit}, limit {check.comparison} {limit}{unit}"
 
 
-def _unit_suite(
-    report: Mapping[str, Any], unit: Mapping[str, Any], plan: str, class_name: str
-) -> ET.Element:
-    slot = unit["slot"]
-    suite = ET.Element("testsuite", {"name": f"slot {slot} {unit['serial']}"})
-    suite.set("timestamp", _timestamp(report.get("started")))
-    suite.set("hostname", report["station"]["name"])
+def _unit_suite(run: RunRecord, unit: UnitRecord, plan: str, class_name: str) -> ET.Element:
+    slot = unit.slot
+    suite = ET.Element("testsuite", {"name": f"slot {slot} {unit.serial}"})
+    suite.set("timestamp", _timestamp(run.started))
+    suite.set("hostname", run.station["name"])
     properties = ET.SubElement(suite, "properties")
     for name, value in (
-        ("run_id", report["run_id"]),
-        ("serial", unit["serial"]),
-        ("firmware", unit["firmware"]),
+        ("run_id", run.run_id),
+        ("serial", unit.serial),
+        ("firmware", unit.firmware),
         ("slot", slot),
-        ("verdict", unit["verdict"]),
-        ("boot_ids", " ".join(f"0x{b:08x}" for b in unit.get("boot_ids", []))),
+        ("verdict", unit.verdict),
+        ("boot_ids", " ".join(f"0x{b:08x}" for b in unit.boot_ids)),
         ("plan", plan),
-        ("plan_sha256", report["plan"]["sha256"]),
-        ("bench_version", report["bench"]["version"]),
-        ("git_commit", report["bench"].get("git_commit") or ""),
+        ("plan_sha256", run.plan["sha256"]),
+        ("bench_version", run.bench["version"]),
+        ("git_commit", run.bench["git_commit"] or ""),
     ):
         ET.SubElement(properties, "property", {"name": name, "value": str(value)})
-    data_run = report["command"] == "calibrate"
+    data_run = run.command == "calibrate"
     if data_run:
         suite.set("name", f"{suite.get('name')}: {CALIBRATION_DATA_RUN}")
-    cases = [_testcase(check, class_name, data_run=data_run) for check in unit.get("checks", [])]
+    cases = [_testcase(check, class_name, data_run=data_run) for check in unit.checks]
     suite.extend(cases)
     _count(suite, cases)
     suite.set("time", _seconds(_unit_seconds(unit)))
     return suite
 
 
-def _testcase(check: Mapping[str, Any], class_name: str, *, data_run: bool) -> ET.Element:
+def _testcase(check: Check, class_name: str, *, data_run: bool) -> ET.Element:
     # Checks are judged after the measurements, in no time of their own.
-    case = ET.Element("testcase", {"classname": class_name, "name": str(check["name"])})
+    case = ET.Element("testcase", {"classname": class_name, "name": str(check.name)})
     case.set("time", "0")
-    outcome, detail = check["outcome"], check.get("detail") or ""
+    outcome, detail = check.outcome, check.detail or ""
     if data_run:
         # The unit before its calibration, out of spec by definition: CI reads the
         # calibration's own checks (calibration.json, the exit code), not these.
@@ -129,19 +129,19 @@ def _testcase(check: Mapping[str, Any], class_name: str, *, data_run: bool) -> E
     elif outcome == "skipped":
         ET.SubElement(case, "skipped", {"message": detail or "skipped"})
     label = "marginal (not proven within its limit)" if outcome == "marginal" else outcome
-    summary = f"{label}: {_judged(check)}" if check.get("comparison") else label
+    summary = f"{label}: {_judged(check)}" if check.comparison else label
     ET.SubElement(case, "system-out").text = f"{summary}. {detail}" if detail else summary
     return case
 
 
-def _run_suite(report: Mapping[str, Any]) -> ET.Element:
-    suite = ET.Element("testsuite", {"name": "run", "timestamp": _timestamp(report.get("started"))})
+def _run_suite(run: RunRecord) -> ET.Element:
+    suite = ET.Element("testsuite", {"name": "run", "timestamp": _timestamp(run.started)})
     case = ET.SubElement(suite, "testcase", {"classname": "northbench.run", "name": "completes"})
-    case.set("time", _seconds(report.get("wall_s")))
-    message = str(report.get("error") or "the run did not complete")
+    case.set("time", _seconds(run.wall_s))
+    message = str(run.error or "the run did not complete")
     ET.SubElement(case, "error", {"message": message, "type": "error"})
     _count(suite, [case])
-    suite.set("time", _seconds(report.get("wall_s")))
+    suite.set("time", _seconds(run.wall_s))
     return suite
 
 
@@ -151,13 +151,13 @@ def _count(element: ET.Element, cases: list[ET.Element]) -> None:
         element.set(attribute, str(sum(case.find(tag) is not None for case in cases)))
 
 
-def _unit_seconds(unit: Mapping[str, Any]) -> float | None:
+def _unit_seconds(unit: UnitRecord) -> float | None:
     """Wall seconds from the first measurement's start to the last one's end."""
-    measurements = unit.get("measurements") or []
+    measurements = unit.measurements
     if not measurements:
         return None
-    start = min(datetime.fromisoformat(m["started"]) for m in measurements)
-    end = max(datetime.fromisoformat(m["finished"]) for m in measurements)
+    start = min(datetime.fromisoformat(m.started) for m in measurements)
+    end = max(datetime.fromisoformat(m.finished) for m in measurements)
     return (end - start).total_seconds()
 
 

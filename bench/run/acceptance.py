@@ -19,10 +19,20 @@ from bench.decision.blocks import balanced_blocks
 from bench.decision.rules import AccuracyLimits, RuleResult, guarded, simple
 from bench.decision.sequential import PathEntry, SequentialDesign, decide
 from bench.run.orientation_order import Attitude
+from bench.run.records import MeasurementRecord
 
 A = TypeVar("A", bound=Attitude)
 
-Measurement = Mapping[str, Any]
+# TRANSITION: `northbench calibrate --verify` still hands in report.json's measurements as
+# JSON; once it reads records (bench.run.records) this is MeasurementRecord alone.
+Measurement = MeasurementRecord | Mapping[str, Any]
+
+
+def _marked(measurement: Measurement, name: str) -> bool:
+    """An optional mark (`extra`, `table_moved`): the record has None, the JSON no key."""
+    if isinstance(measurement, MeasurementRecord):
+        return bool(getattr(measurement, name))
+    return bool(measurement.get(name))  # TRANSITION: report JSON, see Measurement
 
 
 def accuracy_limits(plan: Any) -> AccuracyLimits:
@@ -60,7 +70,7 @@ def is_valid(measurement: Measurement) -> bool:
 
 
 def table_moved(measurement: Measurement) -> bool:
-    return bool(measurement.get("table_moved"))
+    return _marked(measurement, "table_moved")
 
 
 def at_orientation(measurements: Sequence[Measurement], index: int, repeat: int) -> list:
@@ -78,7 +88,7 @@ def invalid_results(measurements: Sequence[Measurement]) -> list[Measurement]:
         m
         for m in measurements
         if m["step"] == "orientation"
-        and not m.get("extra")
+        and not _marked(m, "extra")
         and not table_moved(m)
         and not is_valid(m)
     ]
@@ -89,7 +99,12 @@ def judged(measurements: Sequence[Measurement]) -> list[Measurement]:
     valid result taken while the table stood still, none of them extra."""
     latest: dict[tuple[int, int], Measurement] = {}
     for m in measurements:
-        if m["step"] == "orientation" and not m.get("extra") and not table_moved(m) and is_valid(m):
+        if (
+            m["step"] == "orientation"
+            and not _marked(m, "extra")
+            and not table_moved(m)
+            and is_valid(m)
+        ):
             latest[(m["orientation_index"], m["repeat"])] = m
     return list(latest.values())
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import BadInput
+from bench.run.records import to_json
 from bench.run.state import RunState
 
 JOURNAL_NAME = "journal.jsonl"
@@ -30,7 +31,8 @@ class Journal:
         self._file = self.path.open("a", encoding="utf-8")
 
     def append(self, kind: str, **fields: Any) -> None:
-        line = json.dumps({"kind": kind, **fields}, allow_nan=False, separators=(",", ":"))
+        entry = {"kind": kind, **fields}
+        line = json.dumps(entry, allow_nan=False, separators=(",", ":"), default=to_json)
         self._file.write(line + "\n")
         self._file.flush()
         os.fsync(self._file.fileno())

@@ -10,8 +10,12 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+if TYPE_CHECKING:
+    from bench.run.records import MeasurementRecord, UnitRecord
+
+# The header and the report are report.json's JSON; a measurement and a unit are records.
 Record = Mapping[str, Any]
 logger = logging.getLogger(__name__)
 
@@ -34,14 +38,14 @@ class RunObserver:
     def protocol_event(self, t_s: float, slot: int, level: str, text: str) -> None:
         """An event, NAK, reboot or link problem worth a line in the log: level info/warn/error."""
 
-    def measurement(self, t_s: float, slot: int, record: Record) -> None:
-        """A measurement is complete and evaluated (a measurement record)."""
+    def measurement(self, t_s: float, slot: int, record: MeasurementRecord) -> None:
+        """A measurement is complete and evaluated (bench.run.records)."""
 
     def samples(self, slot: int, result_id: int, position: int, samples: Sequence[Record]) -> None:
         """The 1 Hz samples behind one position's RAW means (GET_SAMPLES)."""
 
-    def unit_finished(self, slot: int, unit: Record) -> None:
-        """A unit's verdict, checks and statistics (the report's unit entry)."""
+    def unit_finished(self, slot: int, unit: UnitRecord) -> None:
+        """A unit's verdict, checks and statistics (its record, the report's unit entry)."""
 
     def run_finished(self, report: Record) -> None:
         """The whole report, once, at the end (also after an abort)."""

@@ -14,6 +14,7 @@ from bench.errors import RunAborted
 from bench.report.schema import schema_problem
 from bench.run.checks import shown_verdict
 from bench.run.observer import BackgroundObserver, Record, RunObserver
+from bench.run.records import MeasurementRecord, UnitRecord
 
 if TYPE_CHECKING:
     from bench.run.session import RunOptions
@@ -48,26 +49,26 @@ class DatabaseWriter(RunObserver):
     def unit_identified(self, t_s: float, slot: int, serial: str, firmware: str) -> None:
         self.db.record_unit(self.run_id, {"slot": slot, "serial": serial, "firmware": firmware})
 
-    def measurement(self, t_s: float, slot: int, record: Record) -> None:
-        self.db.record_measurement(self.run_id, record["serial"], record)
+    def measurement(self, t_s: float, slot: int, record: MeasurementRecord) -> None:
+        self.db.record_measurement(self.run_id, record.serial, record)
 
-    def unit_finished(self, slot: int, unit: Record) -> None:
-        self_test = [r for r in unit["self_test"].values() if r is not None]
+    def unit_finished(self, slot: int, unit: UnitRecord) -> None:
+        self_test = [r for r in unit.self_test.values() if r is not None]
         self.db.record_unit(
             self.run_id,
             {
                 "slot": slot,
-                "serial": unit["serial"],
-                "firmware": unit["firmware"],
-                "verdict": unit["verdict"],
-                "time_to_first_north_s": unit["time_to_first_north_s"],
+                "serial": unit.serial,
+                "firmware": unit.firmware,
+                "verdict": unit.verdict,
+                "time_to_first_north_s": unit.time_to_first_north_s,
                 "self_test": {
                     "passed": all(r["passed"] for r in self_test),
                     "faults": sorted({f for r in self_test for f in r["faults"]}),
                 },
             },
         )
-        self.db.record_checks(self.run_id, unit["serial"], unit["checks"], unit["verdict"])
+        self.db.record_checks(self.run_id, unit.serial, unit.checks, unit.verdict)
 
     def run_finished(self, report: Record) -> None:
         self.db.finish_run(self.run_id, report["verdict"], report["finished"])
@@ -85,10 +86,10 @@ class ConsoleProgress(RunObserver):
 
         self.bar = tqdm(total=total, unit="meas", desc="northbench", dynamic_ncols=True)
 
-    def measurement(self, t_s: float, slot: int, record: Record) -> None:
-        error = record["error"]["azimuth_deg"]
+    def measurement(self, t_s: float, slot: int, record: MeasurementRecord) -> None:
+        error = record.error["azimuth_deg"]
         shown = "n/a" if error is None else f"{error:+.4f}"
-        self.bar.set_postfix_str(f"slot {slot} {record['step']} az err {shown} deg")
+        self.bar.set_postfix_str(f"slot {slot} {record.step} az err {shown} deg")
         self.bar.update(1)
 
     def run_finished(self, report: Record) -> None:

@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, TypeVar, cast
 
 import numpy as np
@@ -40,6 +40,7 @@ from bench.run.checks import Check, verdict
 from bench.run.journal import JournaledState
 from bench.run.observer import RunObserver
 from bench.run.orientation_order import travel_order
+from bench.run.records import MeasurementRecord
 from bench.run.state import UnitState
 from bench.run.verdict import unit_checks, unit_statistics
 from protocol.messages import SENSOR_CHANNELS, message_fields
@@ -541,7 +542,7 @@ class Sequencer:
         *,
         still: bool = True,
         automatic: bool = False,
-    ) -> dict[str, Any]:
+    ) -> MeasurementRecord:
         """A measurement's record, journalled and returned. With the table `still` it is read
         back after the result: a table that moved meanwhile is flagged `table_moved`.
         `automatic`: the unit's own power-on measurement stands for this one."""
@@ -550,12 +551,11 @@ class Sequencer:
             session, step, orientation, repeat, started, table, outcome, attempts
         )
         if automatic:
-            record["automatic"] = True
+            record = replace(record, automatic=True)
         if still:
             with self._table_lock:
                 after = self.table_attitude()
-            record["table_after"] = after
-            record["table_moved"] = table_moved(table, after)
+            record = replace(record, table_after=after, table_moved=table_moved(table, after))
         self.record("measurement", slot=slot, record=record)
         if outcome.calibration != self.unit(slot).calibration:
             self.record("unit", slot=slot, fields={"calibration": outcome.calibration})
@@ -671,7 +671,7 @@ class Sequencer:
         table: dict[str, float],
         outcome: MeasurementOutcome,
         attempts: int,
-    ) -> dict[str, Any]:
+    ) -> MeasurementRecord:
         unit = self.unit(session.slot)
         truth = evaluate.truth_attitude(table, session.geometry)
         result = outcome.result
@@ -690,31 +690,33 @@ class Sequencer:
             if valid and outcome.raw is not None
             else None
         )
-        return {
-            "index": len(unit.measurements),
-            "step": step,
-            "orientation_index": orientation.index,
-            "orientation": orientation.as_dict(),
-            "repeat": repeat,
-            "slot": session.slot,
-            "serial": unit.serial,
-            "started": started,
-            "finished": utc_now(),
-            "result_id": result["result_id"],
-            "table": table,
-            "truth": truth,
-            "measured": measured,
-            "reference": reference,
-            "error": evaluate.errors(measured, truth, reference),
-            "predicted": evaluate.predicted_error(truth, self.latitude_deg, self.spec),
-            "raw": with_sample_spread(outcome.raw, outcome.samples),
-            "calibration": outcome.calibration,
-            "attempts": attempts,
+        return MeasurementRecord(
+            index=len(unit.measurements),
+            step=step,
+            orientation_index=orientation.index,
+            orientation=orientation.as_dict(),
+            repeat=repeat,
+            slot=session.slot,
+            serial=unit.serial,
+            started=started,
+            finished=utc_now(),
+            result_id=result["result_id"],
+            table=table,
+            truth=truth,
+            measured=measured,
+            reference=reference,
+            error=evaluate.errors(measured, truth, reference),
+            predicted=evaluate.predicted_error(truth, self.latitude_deg, self.spec),
+            raw=with_sample_spread(outcome.raw, outcome.samples),
+            calibration=outcome.calibration,
+            attempts=attempts,
             **(self._orientation_marks(unit, orientation, repeat) if step == "orientation" else {}),
-        }
+        )
 
     @staticmethod
-    def _orientation_marks(unit: UnitState, orientation: Orientation, repeat: int) -> dict:
+    def _orientation_marks(
+        unit: UnitState, orientation: Orientation, repeat: int
+    ) -> dict[str, int | bool]:
         """`retry`: earlier results of this unit here; `extra`: taken after its decision."""
         earlier = acceptance.at_orientation(unit.measurements, orientation.index, repeat)
         return {"retry": len(earlier), "extra": acceptance.decided(unit.decision)}

@@ -8,10 +8,21 @@ is a view of it.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from bench.report.schema import SCHEMA_ID
+from bench.run.checks import Check
+from bench.run.records import (
+    MeasurementRecord,
+    RecordError,
+    RunRecord,
+    UnitRecord,
+    check_from_json,
+    header_from_json,
+    measurement_from_json,
+    to_json,
+)
 
 
 @dataclass
@@ -29,9 +40,9 @@ class UnitState:
     measuring: bool = True
     self_test: dict[str, Any] = field(default_factory=dict)
     calibration: dict[str, Any] | None = None
-    measurements: list[dict[str, Any]] = field(default_factory=list)
+    measurements: list[MeasurementRecord] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
-    checks: list[dict[str, Any]] = field(default_factory=list)
+    checks: list[Check] = field(default_factory=list)
     statistics: dict[str, Any] = field(default_factory=dict)
     # The acceptance decision: rule, design, the sequential path and why it stopped.
     decision: dict[str, Any] | None = None
@@ -40,30 +51,44 @@ class UnitState:
 
     def measured_keys(self) -> set[tuple[str, int, int]]:
         """(step, orientation index, repeat) of every measurement already done."""
-        return {(m["step"], m["orientation_index"], m["repeat"]) for m in self.measurements}
+        return {(m.step, m.orientation_index, m.repeat) for m in self.measurements}
 
-    def as_report(self) -> dict[str, Any]:
-        return {
-            "slot": self.slot,
-            "port": self.port,
-            "serial": self.serial,
-            "firmware": self.firmware,
-            "capabilities": self.capabilities,
-            "boot_ids": self.boot_ids,
-            "verdict": self.verdict,
-            "time_to_first_north_s": self.time_to_first_north_s,
-            "first_north": self.first_north,
-            "latitude_range": self.latitude_range,
-            "measuring": self.measuring,
-            "self_test": self.self_test,
-            "calibration": self.calibration,
-            "measurements": self.measurements,
-            "statistics": self.statistics,
-            "decision": self.decision,
-            "checks": self.checks,
-            "events": self.events,
-            "link": self.link,
-        }
+    def set_fields(self, changed: Mapping[str, Any], where: str) -> None:
+        """A journal `unit` entry's fields; a key that is not a field is an error at once."""
+        for key, value in changed.items():
+            if key not in _UNIT_FIELDS:
+                raise RecordError(f"{where}: unknown unit field {key!r}")
+            if key == "checks":
+                value = [check_from_json(c, f"{where}.checks[{i}]") for i, c in enumerate(value)]
+            setattr(self, key, value)
+
+    def as_report(self) -> UnitRecord:
+        """The unit's record as the report has it."""
+        return UnitRecord(
+            slot=self.slot,
+            port=self.port,
+            serial=self.serial,
+            firmware=self.firmware,
+            capabilities=tuple(self.capabilities),
+            boot_ids=tuple(self.boot_ids),
+            verdict=self.verdict,
+            time_to_first_north_s=self.time_to_first_north_s,
+            first_north=self.first_north,
+            latitude_range=self.latitude_range,
+            measuring=self.measuring,
+            self_test=self.self_test,
+            calibration=self.calibration,
+            measurements=tuple(self.measurements),
+            statistics=self.statistics,
+            decision=self.decision,
+            checks=tuple(self.checks),
+            events=tuple(self.events),
+            link=self.link,
+        )
+
+
+# What a journal `unit` entry may set (slot and port come with the header).
+_UNIT_FIELDS = frozenset(f.name for f in fields(UnitState)) - {"slot", "port"}
 
 
 @dataclass
@@ -84,17 +109,19 @@ class RunState:
         """One journal entry into the state (see `Journal.append` calls in the sequencer)."""
         kind = entry["kind"]
         if kind == "header":
-            self.header = dict(entry["header"])
+            self.header = header_from_json(entry["header"], "journal header")
             for unit in entry["units"]:
                 self.units.setdefault(unit["slot"], UnitState(unit["slot"], unit["port"]))
         elif kind == "unit":
-            unit = self.units[entry["slot"]]
-            for key, value in entry["fields"].items():
-                setattr(unit, key, value)
+            self.units[entry["slot"]].set_fields(entry["fields"], f"slot {entry['slot']}")
         elif kind == "boot":
             self.units[entry["slot"]].boot_ids.append(entry["boot_id"])
         elif kind == "measurement":
-            self.units[entry["slot"]].measurements.append(dict(entry["record"]))
+            # Live entries carry the record, journalled ones its JSON: both are read strictly,
+            # so a live run's state is the one its journal rebuilds.
+            where = f"slot {entry['slot']} measurement"
+            record = measurement_from_json(to_json(entry["record"]), where)
+            self.units[entry["slot"]].measurements.append(record)
         elif kind == "event":
             self.units[entry["slot"]].events.append(dict(entry["event"]))
         elif kind == "timeline":
@@ -128,17 +155,22 @@ class RunState:
         else:
             raise ValueError(f"unknown journal entry kind {kind!r}")
 
-    def report(self) -> dict[str, Any]:
-        return {
-            "schema": SCHEMA_ID,
+    def record(self) -> RunRecord:
+        """The run record (report.json as a type); the header must have been applied."""
+        return RunRecord(
+            schema=SCHEMA_ID,
             **self.header,
-            "verdict": self.verdict,
-            "complete": self.complete,
-            "finished": self.finished,
-            "wall_s": self.wall_s,
-            "error": self.error,
-            "skipped": self.skipped,
-            "prompts": self.prompts,
-            "units": [self.units[slot].as_report() for slot in sorted(self.units)],
-            "timeline": self.timeline,
-        }
+            verdict=self.verdict,
+            complete=self.complete,
+            finished=self.finished,
+            wall_s=self.wall_s,
+            error=self.error,
+            skipped=tuple(self.skipped),
+            prompts=tuple(self.prompts),
+            units=tuple(self.units[slot].as_report() for slot in sorted(self.units)),
+            timeline=tuple(self.timeline),
+        )
+
+    def report(self) -> dict[str, Any]:
+        """report.json's JSON."""
+        return to_json(self.record())

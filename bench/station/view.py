@@ -14,6 +14,7 @@ from markupsafe import Markup
 from bench.report.html import plot_row
 from bench.report.svg import BandPoint, band_scatter
 from bench.run.checks import shown_verdict
+from bench.run.records import MeasurementRecord
 from bench.station.runs import FollowedRun, open_prompt
 
 # A verdict the unit got, and the word the page shows it in (the console's and the report's:
@@ -48,7 +49,7 @@ def slot_view(run: FollowedRun | None, slot: int) -> dict[str, Any]:
     unit = state.units[slot]
     status = run.status()
     done, total = len(unit.measurements), expected_measurements(run)
-    orientation_done = sum(m["step"] == "orientation" for m in unit.measurements)
+    orientation_done = sum(m.step == "orientation" for m in unit.measurements)
     orientation_total = orientations_in_plan(run)
     verdict = unit.verdict if (run.ended or unit.checks) and unit.verdict in VERDICT_WORDS else None
     cut_short = status in ("interrupted", "stopped")
@@ -80,7 +81,7 @@ def slot_view(run: FollowedRun | None, slot: int) -> dict[str, Any]:
         # A run cut short has every check not measured: its reason is the note, not a list.
         "failed": []
         if cut_short
-        else [f"{c['name']} ({c['outcome']})" for c in unit.checks if c["outcome"] in NOT_PASSED],
+        else [f"{c.name} ({c.outcome})" for c in unit.checks if c.outcome in NOT_PASSED],
         "notes": notes,
     }
 
@@ -120,13 +121,13 @@ def expected_measurements(run: FollowedRun) -> int:
     return orientations_in_plan(run) + sum(step in plan.steps for step in ("motion", "tilt_alarm"))
 
 
-def time_left(run: FollowedRun, measurements: list[Mapping[str, Any]], remaining: int) -> str:
+def time_left(run: FollowedRun, measurements: list[MeasurementRecord], remaining: int) -> str:
     """Remaining measurements at the pace measured so far (before the first: the plan's
     sample time at the station's time scale)."""
     if remaining <= 0:
         return ""
     if measurements:
-        span = _seconds(measurements[-1]["finished"]) - _seconds(measurements[0]["started"])
+        span = _seconds(measurements[-1].finished) - _seconds(measurements[0].started)
         per_measurement = span / len(measurements)
     else:
         plan = run.plan
@@ -140,7 +141,7 @@ def _seconds(stamp: str) -> float:
     return dt.datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
 
 
-def live_plot(slot: int, measurements: list[Mapping[str, Any]]) -> Markup | None:
+def live_plot(slot: int, measurements: list[MeasurementRecord]) -> Markup | None:
     """Azimuth error of each measurement so far, over its predicted band (the report's plot
     against the measurement's number instead of the heading)."""
     points = [

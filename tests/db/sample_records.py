@@ -5,6 +5,8 @@ from __future__ import annotations
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
+from bench.run.records import MeasurementRecord
+
 FIRST_START = datetime(2024, 5, 1, 10, 0, tzinfo=UTC)
 
 
@@ -39,12 +41,22 @@ def unit(serial: str, slot: int = 0, **extra: Any) -> dict[str, Any]:
     } | extra
 
 
-def measurement(index: int, serial: str, truth_azimuth: float, measured_azimuth: float) -> dict:
+def measurement(
+    index: int, serial: str, truth_azimuth: float, measured_azimuth: float
+) -> MeasurementRecord:
     """A full measurement record; the error is the test's own wrapped difference."""
+    return MeasurementRecord(**measurement_json(index, serial, truth_azimuth, measured_azimuth))
+
+
+def measurement_json(
+    index: int, serial: str, truth_azimuth: float, measured_azimuth: float
+) -> dict[str, Any]:
+    """The record's report.json form (what the database keeps as `record_json`)."""
     started = FIRST_START + timedelta(minutes=index)
     return {
         "index": index,
         "step": "orientation",
+        "orientation_index": index,
         "orientation": {"azimuth_deg": 45.0 * index, "pitch_deg": 10.0, "roll_deg": -5.0},
         "repeat": 0,
         "slot": 0,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import itertools
+from dataclasses import replace
 from datetime import UTC, date, datetime
 
 import pytest
@@ -184,13 +185,15 @@ def test_nul_and_lone_surrogates_are_stored_as_escapes_alike_by_both_backends(
 def test_missing_optional_keys_are_null(db: ResultsDB) -> None:
     db.begin_run({"run_id": "bare", "started": "2024-05-01T10:00:00Z"})
     db.record_unit("bare", {"slot": 3, "serial": SERIAL})
-    db.record_measurement("bare", SERIAL, {"index": 0, "measured": {"azimuth_deg": float("nan")}})
+    # A record has every key; what it holds may still be empty (a result with no angle).
+    bare = replace(sample.measurement(0, SERIAL, 1.0, 1.0), measured={"azimuth_deg": float("nan")})
+    db.record_measurement("bare", SERIAL, bare)
     [row] = db.history()
     assert (row["station"], row["verdict"], row["self_test_passed"]) == (None, None, None)
     stream = io.StringIO(newline="")
     db.export_csv(stream)
     [exported] = list(csv.DictReader(io.StringIO(stream.getvalue(), newline="")))
-    assert exported["slot"] == exported["measured_azimuth_deg"] == exported["flags"] == ""
+    assert exported["measured_azimuth_deg"] == exported["flags"] == ""
 
 
 def test_calibration_is_stored_once_per_unit_and_run(db_url: str) -> None:

@@ -21,6 +21,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
+from bench.run.records import measurement_from_json, unit_from_json
+
 HOSTILE_SERIAL = "<script>alert(1)</script>/../x"
 HOSTILE_FIRMWARE = "fw \"1.2' <b>\x07\x1b[31m\x00"
 HOSTILE_NAK = 'NAK PARAM_RANGE detail "<img src=http://evil.example/x.png>" \u202eevil'
@@ -242,7 +244,10 @@ def build_sample(seed: int = 7) -> SampleRun:
             "steps": ["orientation", "tilt_alarm"],
         },
         "emulator": {"seed": seed, "profiles": ["nominal", "hostile"]},
+        "operator": None,
+        "scanned_serials": None,
         "skipped": [{"what": "motion step", "reason": "table has no rate mode on this station"}],
+        "prompts": [],
         "units": [],
         "timeline": [],
     }
@@ -265,13 +270,18 @@ def build_sample(seed: int = 7) -> SampleRun:
             "port": f"/dev/ttyUSB{unit.slot}",
             "serial": unit.serial,
             "firmware": unit.firmware,
+            "capabilities": ["AUTO_MEASURE", "GET_SAMPLES"],
             "boot_ids": unit.boot_ids,
             "verdict": "incomplete",
             "time_to_first_north_s": 171.5,
+            "first_north": None,
+            "latitude_range": "PARAM_RANGE",
+            "measuring": True,
             "self_test": {"passed": unit.outlier_index is None, "faults": []},
             "calibration": {"eta_deg": unit.eta_deg, "mu_deg": unit.mu_deg, "crc32": 0x9A3C21F0},
             "measurements": [],
             "statistics": {},
+            "decision": None,
             "checks": [],
             "events": [],
             "link": {},
@@ -292,7 +302,7 @@ def build_sample(seed: int = 7) -> SampleRun:
             for state, progress in (("SAMPLING_A", 0), ("INDEXING", 45), ("SAMPLING_B", 55)):
                 run.calls.append(("unit_state", (t_move + 0.1, unit.slot, state, progress)))
             run.calls.append(("unit_state", (t_done, unit.slot, "READY", 100)))
-            run.calls.append(("measurement", (t_done, unit.slot, record)))
+            run.calls.append(("measurement", (t_done, unit.slot, measurement_from_json(record))))
             units[unit.slot]["measurements"].append(record)
             timeline(t_done, unit.slot, f"measurement {index} done")
         if index == 3:
@@ -325,7 +335,7 @@ def build_sample(seed: int = 7) -> SampleRun:
             "payload_crc_errors": 0,
             "naks": 1 if hostile else 0,
         }
-        run.calls.append(("unit_finished", (unit.slot, entry)))
+        run.calls.append(("unit_finished", (unit.slot, unit_from_json(entry))))
         timeline(t_end, unit.slot, f"verdict {entry['verdict']}")
         report["units"].append(entry)
 
@@ -376,6 +386,7 @@ def _measurement(
     return {
         "index": index,
         "step": step,
+        "orientation_index": index,
         "orientation": dict(zip(angles, commanded, strict=True)),
         "repeat": 0,
         "slot": unit.slot,

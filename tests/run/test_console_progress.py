@@ -4,8 +4,9 @@ that decided early shows at its end."""
 from __future__ import annotations
 
 from bench.run.outputs import ConsoleProgress
+from tests.db.sample_records import measurement
 
-RECORD = {"step": "orientation", "error": {"azimuth_deg": 0.01}}
+RECORD = measurement(0, "NF-0001", truth_azimuth=10.0, measured_azimuth=10.01)
 
 
 def progress_after(measured: int, total: int, *, complete: bool) -> ConsoleProgress:
