@@ -192,3 +192,18 @@ def test_the_transitional_subscript_reads_fields_and_nothing_else() -> None:
     assert not hasattr(record, "get")
     with pytest.raises(AttributeError):
         record.step = "motion"  # type: ignore[misc]
+
+
+def test_the_html_page_and_the_junit_file_read_the_report_strictly() -> None:
+    from bench.report.html import render_html
+    from bench.report.junit import junit_tree
+    from tests.report.sample import build_sample
+
+    report = build_sample().report
+    assert "<html" in render_html(report) and junit_tree(report).getroot().tag == "testsuites"
+    report["units"][1]["measurements"][2]["tabel"] = report["units"][1]["measurements"][2]["table"]
+    for write in (render_html, junit_tree):
+        with pytest.raises(
+            RecordError, match=r"units\[1\]\.measurements\[2\]: unknown key 'tabel'"
+        ):
+            write(report)
