@@ -25,6 +25,7 @@ from bench.run import evaluate
 from bench.run.checks import run_verdict
 from bench.run.journal import Journal, JournaledState, read_journal
 from bench.run.observer import RunObserver
+from bench.run.records import HEADER_KEYS
 from bench.run.sequencer import Sequencer, UnitSession, utc_now
 from bench.run.session import describe_failure
 from bench.run.state import RunState
@@ -139,7 +140,14 @@ def build(
     if not resumed:
         facts.record(
             "header",
-            header={"run_id": RUN_ID, "started": utc_now(), "plan": {"name": the_plan.name}},
+            # Every key a header has (records.HEADER_KEYS); what no fake knows stays null.
+            header={
+                **dict.fromkeys(HEADER_KEYS),
+                "run_id": RUN_ID,
+                "command": "run",
+                "started": utc_now(),
+                "plan": {"name": the_plan.name},
+            },
             units=[{"slot": slot, "port": fake.url} for slot, fake in enumerate(fakes)],
         )
     sessions = [
