@@ -28,6 +28,7 @@ from bench.run import checks as c
 from bench.run.cli_options import DEFAULT_PLAN, CommandParser, add_station_options, options_from
 from bench.run.emulated import started_emulator
 from bench.run.outputs import check_lines, checks_table
+from bench.run.records import run_from_json
 from bench.run.session import (
     Bench,
     RunOptions,
@@ -63,12 +64,13 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
 
 def azimuth_summary(report: Mapping[str, Any]) -> dict[str, Any]:
     """A run's azimuth errors and the statistics its report already holds for them."""
-    unit = report["units"][0]
+    run = run_from_json(report)
+    unit = run.units[0]
     return {
-        "run_id": report["run_id"],
-        "verdict": report["verdict"],
-        "errors_deg": accuracy_errors(unit["measurements"], "azimuth_deg"),
-        **unit["statistics"]["azimuth_deg"],
+        "run_id": run.run_id,
+        "verdict": run.verdict,
+        "errors_deg": accuracy_errors(unit.measurements, "azimuth_deg"),
+        **unit.statistics["azimuth_deg"],
     }
 
 

@@ -37,7 +37,7 @@ orientation (a systematic, not averaged down) and combined in quadrature.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,19 +72,18 @@ def slow_mean_variances(spec: UnitSpec, sample_s: float) -> tuple[float, float]:
     return gyro / 2.0, accel / 2.0
 
 
-def pooled_sample_sigmas(records: Sequence[Mapping[str, Any]]) -> ChannelSigmas | None:
-    """Per channel, the pooled sigma of one 1 Hz sample over every position that carries its
-    sample spread (`sample_std`, ddof 1, over `samples` samples); None when none does."""
+def pooled_sample_sigmas(positions: Iterable[Mapping[str, Any]]) -> ChannelSigmas | None:
+    """Per channel, the pooled sigma of one 1 Hz sample over every RAW position that carries
+    its sample spread (`sample_std`, ddof 1, over `samples` samples); None when none does."""
     squares = dict.fromkeys(SENSOR_CHANNELS, 0.0)
     dof = 0
-    for record in records:
-        for position in record["raw"]:
-            spread, n = position.get("sample_std"), position["samples"]
-            if not spread or n < 2:
-                continue
-            for channel in SENSOR_CHANNELS:
-                squares[channel] += (n - 1) * spread[channel] ** 2
-            dof += n - 1
+    for position in positions:
+        spread, n = position.get("sample_std"), position["samples"]
+        if not spread or n < 2:
+            continue
+        for channel in SENSOR_CHANNELS:
+            squares[channel] += (n - 1) * spread[channel] ** 2
+        dof += n - 1
     if dof == 0:
         return None
     return ChannelSigmas(**{c: math.sqrt(s / dof) for c, s in squares.items()})

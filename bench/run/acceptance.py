@@ -23,17 +23,6 @@ from bench.run.records import MeasurementRecord
 
 A = TypeVar("A", bound=Attitude)
 
-# TRANSITION: `northbench calibrate --verify` still hands in report.json's measurements as
-# JSON; once it reads records (bench.run.records) this is MeasurementRecord alone.
-Measurement = MeasurementRecord | Mapping[str, Any]
-
-
-def _marked(measurement: Measurement, name: str) -> bool:
-    """An optional mark (`extra`, `table_moved`): the record has None, the JSON no key."""
-    if isinstance(measurement, MeasurementRecord):
-        return bool(getattr(measurement, name))
-    return bool(measurement.get(name))  # TRANSITION: report JSON, see Measurement
-
 
 def accuracy_limits(plan: Any) -> AccuracyLimits:
     return AccuracyLimits.from_plan(plan.limits)
@@ -65,56 +54,50 @@ def blocks_of(plan: Any, orientations: Sequence[A]) -> list[list[A]]:
     return balanced_blocks(orientations, plan.decision.block_size)
 
 
-def is_valid(measurement: Measurement) -> bool:
-    return "VALID" in measurement["measured"]["flags"]
+def is_valid(measurement: MeasurementRecord) -> bool:
+    return "VALID" in measurement.measured["flags"]
 
 
-def table_moved(measurement: Measurement) -> bool:
-    return _marked(measurement, "table_moved")
+def table_moved(measurement: MeasurementRecord) -> bool:
+    return bool(measurement.table_moved)
 
 
-def at_orientation(measurements: Sequence[Measurement], index: int, repeat: int) -> list:
+def at_orientation(measurements: Sequence[MeasurementRecord], index: int, repeat: int) -> list:
     return [
         m
         for m in measurements
-        if m["step"] == "orientation" and m["orientation_index"] == index and m["repeat"] == repeat
+        if m.step == "orientation" and m.orientation_index == index and m.repeat == repeat
     ]
 
 
-def invalid_results(measurements: Sequence[Measurement]) -> list[Measurement]:
+def invalid_results(measurements: Sequence[MeasurementRecord]) -> list[MeasurementRecord]:
     """Results without VALID at a still orientation (a table that moved is not the unit's
     fault); a decided unit's extra results do not count."""
     return [
         m
         for m in measurements
-        if m["step"] == "orientation"
-        and not _marked(m, "extra")
-        and not table_moved(m)
-        and not is_valid(m)
+        if m.step == "orientation" and not bool(m.extra) and not table_moved(m) and not is_valid(m)
     ]
 
 
-def judged(measurements: Sequence[Measurement]) -> list[Measurement]:
+def judged(measurements: Sequence[MeasurementRecord]) -> list[MeasurementRecord]:
     """The measurements the accuracy statistics use: per orientation and repeat the latest
     valid result taken while the table stood still, none of them extra."""
-    latest: dict[tuple[int, int], Measurement] = {}
+    latest: dict[tuple[int, int], MeasurementRecord] = {}
     for m in measurements:
-        if (
-            m["step"] == "orientation"
-            and not _marked(m, "extra")
-            and not table_moved(m)
-            and is_valid(m)
-        ):
-            latest[(m["orientation_index"], m["repeat"])] = m
+        if m.step == "orientation" and not bool(m.extra) and not table_moved(m) and is_valid(m):
+            latest[(m.orientation_index, m.repeat)] = m
     return list(latest.values())
 
 
-def errors_of(measurements: Sequence[Measurement], orientations: set[int] | None = None) -> list:
+def errors_of(
+    measurements: Sequence[MeasurementRecord], orientations: set[int] | None = None
+) -> list:
     """Azimuth errors of the judged measurements (of those orientation indices, if given)."""
     return [
-        m["error"]["azimuth_deg"]
+        m.error["azimuth_deg"]
         for m in judged(measurements)
-        if orientations is None or m["orientation_index"] in orientations
+        if orientations is None or m.orientation_index in orientations
     ]
 
 
@@ -141,7 +124,7 @@ def look(
 def unit_path(
     plan: Any,
     design: SequentialDesign,
-    measurements: Sequence[Measurement],
+    measurements: Sequence[MeasurementRecord],
     blocks: Sequence[set[int]],
     last: bool,
 ) -> tuple[list[PathEntry], dict[str, Any] | None]:
@@ -156,7 +139,7 @@ def unit_path(
         if not (plan.decision.sequential or final):
             continue
         errors = errors_of(measurements, indices)
-        invalid = [m for m in invalid_results(measurements) if m["orientation_index"] in indices]
+        invalid = [m for m in invalid_results(measurements) if m.orientation_index in indices]
         refused = len(invalid) > plan.limits.invalid_results
         if not errors:
             if refused or final:

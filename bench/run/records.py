@@ -44,21 +44,8 @@ class RecordError(ValueError):
     """A record's JSON does not have exactly the record's keys."""
 
 
-class _Subscript:
-    """TRANSITION ONLY, removed once the steps read attributes: `record["step"]` as
-    `record.step`, so code still reading records by subscript keeps working. No other
-    dict behaviour (no `.get`, `in`, iteration): a misspelt key is an error here too."""
-
-    __slots__ = ()
-
-    def __getitem__(self, name: str) -> Any:
-        if name not in field_names(type(self)):
-            raise KeyError(name)
-        return getattr(self, name)
-
-
 @dataclass(frozen=True, slots=True)
-class MeasurementRecord(_Subscript):
+class MeasurementRecord:
     """One result of one unit, judged (`Sequencer.evaluate`)."""
 
     index: int  # the unit's measurements before this one
@@ -95,7 +82,7 @@ class MeasurementRecord(_Subscript):
 
 
 @dataclass(frozen=True, slots=True)
-class UnitRecord(_Subscript):
+class UnitRecord:
     """A unit's entry in the report: identity, measurements, checks and verdict."""
 
     slot: int
@@ -120,7 +107,7 @@ class UnitRecord(_Subscript):
 
 
 @dataclass(frozen=True, slots=True)
-class RunRecord(_Subscript):
+class RunRecord:
     """report.json: the run's header (from the journal's first entry), its end and units."""
 
     schema: str

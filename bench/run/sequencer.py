@@ -186,7 +186,7 @@ class Sequencer:
         return [
             s
             for s in self.active()
-            if not any(m["step"] == step for m in self.unit(s.slot).measurements)
+            if not any(m.step == step for m in self.unit(s.slot).measurements)
         ]
 
     def measure_all(

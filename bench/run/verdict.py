@@ -21,7 +21,7 @@ from bench.run.steps.base import Judging
 def accuracy_errors(measurements: Sequence[Mapping[str, Any]], key: str) -> list[float]:
     """The errors of the measurements the decision judges (`acceptance.judged`): azimuth,
     pitch and roll from the same valid results."""
-    return [m["error"][key] for m in acceptance.judged(measurements)]
+    return [m.error[key] for m in acceptance.judged(measurements)]
 
 
 def unit_statistics(unit: UnitState, confidence: float) -> dict[str, dict[str, float]]:

@@ -71,6 +71,10 @@ def emulated_calibrations(profile_name: str, samples: int, runs: int, seed: int)
     return profile, runs_records, np.array(half_differences)
 
 
+def positions_of(records) -> list:
+    return [position for record in records for position in record["raw"]]
+
+
 def median_sigmas(records, samples: int) -> np.ndarray:
     """The former estimate: the median over positions of std / sqrt(n)."""
     spreads = [[p["sample_std"][c] for c in SENSOR_CHANNELS] for r in records for p in r["raw"]]
@@ -78,7 +82,7 @@ def median_sigmas(records, samples: int) -> np.ndarray:
 
 
 def pooled_mean_sigmas(records, samples: int) -> np.ndarray:
-    pooled = pooled_sample_sigmas(records)
+    pooled = pooled_sample_sigmas(positions_of(records))
     assert pooled is not None
     return np.array([getattr(pooled, c) for c in SENSOR_CHANNELS]) / math.sqrt(samples)
 
@@ -122,7 +126,7 @@ def test_the_spread_cannot_see_the_slow_noise_and_the_stated_term_carries_it():
         rrw_dphph=sensor.rrw_dphph,
         accel_bias_instability_g=sensor.accel_bias_instability_g,
     )
-    pooled_sample = pooled_sample_sigmas([r for run in runs for r in run])
+    pooled_sample = pooled_sample_sigmas(positions_of([r for run in runs for r in run]))
     assert pooled_sample is not None
     carried = position_mean_sigmas(pooled_sample, samples, slow)
     carried = np.array([getattr(carried, c) for c in SENSOR_CHANNELS])
@@ -135,10 +139,10 @@ def test_pooling_weights_each_position_by_its_degrees_of_freedom():
         {"raw": [{"samples": 21, "sample_std": dict.fromkeys(SENSOR_CHANNELS, 2.0)}] * 2},
         {"raw": [{"samples": 21}] * 2},  # a unit that kept no samples here: not pooled
     ]
-    pooled = pooled_sample_sigmas(records)
+    pooled = pooled_sample_sigmas(positions_of(records))
     # (2 * 4 * 1 + 2 * 20 * 4) / (2 * 4 + 2 * 20) = 168 / 48
     assert pooled is not None and pooled.gx_dph == pytest.approx(math.sqrt(168 / 48))
-    assert pooled_sample_sigmas(records[2:]) is None
+    assert pooled_sample_sigmas(positions_of(records[2:])) is None
 
 
 def test_mu_type_b_terms():

@@ -92,18 +92,18 @@ def test_csv_export_parses_back_to_the_recorded_values(db: ResultsDB) -> None:
     assert len(rows) == len(records)
     for row, record in zip(rows, records, strict=True):
         assert (row["run_id"], row["serial"], row["unit_verdict"]) == ("run-1", SERIAL, "pass")
-        assert int(row["record_index"]) == record["index"]
-        assert row["step"] == record["step"]
-        assert int(row["result_id"]) == record["result_id"]
-        assert float(row["truth_azimuth_deg"]) == record["truth"]["azimuth_deg"]
-        assert float(row["measured_azimuth_deg"]) == record["measured"]["azimuth_deg"]
-        assert float(row["error_azimuth_deg"]) == record["error"]["azimuth_deg"]
-        assert float(row["reference_azimuth_deg"]) == record["reference"]["azimuth_deg"]
-        assert float(row["predicted_sigma_deg"]) == record["predicted"]["sigma_deg"]
-        assert float(row["measured_duration_ms"]) == record["measured"]["duration_ms"]
+        assert int(row["record_index"]) == record.index
+        assert row["step"] == record.step
+        assert int(row["result_id"]) == record.result_id
+        assert float(row["truth_azimuth_deg"]) == record.truth["azimuth_deg"]
+        assert float(row["measured_azimuth_deg"]) == record.measured["azimuth_deg"]
+        assert float(row["error_azimuth_deg"]) == record.error["azimuth_deg"]
+        assert float(row["reference_azimuth_deg"]) == record.reference["azimuth_deg"]
+        assert float(row["predicted_sigma_deg"]) == record.predicted["sigma_deg"]
+        assert float(row["measured_duration_ms"]) == record.measured["duration_ms"]
         # Same instant as the record's "+00:00" time, in the canonical UTC form.
         started = datetime.fromisoformat(row["started"])
-        assert started == datetime.fromisoformat(record["started"])
+        assert started == datetime.fromisoformat(record.started)
 
 
 def test_rewriting_a_measurement_replaces_it(db: ResultsDB) -> None:

@@ -117,7 +117,7 @@ def test_predicted_band_is_mean_plus_and_minus_sigma(recorded):
 def test_measurements_sit_at_the_bench_time_the_run_reported(recorded):
     run, _, temporal, _ = recorded
     hook_times = {
-        (args[1], args[2]["index"]): args[0] for name, args in run.calls if name == "measurement"
+        (args[1], args[2].index): args[0] for name, args in run.calls if name == "measurement"
     }
     for row in temporal["/units/1/error/pitch_deg"]:
         assert row["bench_time"] / 1e9 == pytest.approx(
@@ -320,7 +320,7 @@ def _short_run():
     cut = next(
         i
         for i, (name, args) in enumerate(run.calls)
-        if name == "measurement" and args[2]["index"] == 2
+        if name == "measurement" and args[2].index == 2
     )
     run.calls = run.calls[: cut + 1] + [c for c in run.calls if c[0] == "run_finished"]
     return run

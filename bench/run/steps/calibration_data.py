@@ -5,7 +5,7 @@ it after the plan's steps. Its checks judge the estimate (bench.calibration_chec
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from bench.errors import BadInput, RunAborted
@@ -15,6 +15,7 @@ from bench.run.steps.base import CheckSpec, Step
 if TYPE_CHECKING:
     from bench import calibration as cal
     from bench.model import UnitSpec
+    from bench.run.records import MeasurementRecord
     from bench.run.sequencer import Sequencer
 
 # Used only when a unit keeps no 1 Hz samples to measure its own accelerometer noise.
@@ -41,14 +42,14 @@ CHECKS = (
 )
 
 
-def per_sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.ChannelSigmas:
+def per_sample_sigmas(records: Sequence[MeasurementRecord], plan: Any) -> cal.ChannelSigmas:
     """1-sigma of one 1 Hz sample per channel: pooled over the unit's own samples if it
     reported them (bench.calibration_noise), else the plan's spec."""
     from bench import calibration as cal
     from bench import calibration_noise
     from bench.model import UnitParams
 
-    pooled = calibration_noise.pooled_sample_sigmas(records)
+    pooled = calibration_noise.pooled_sample_sigmas(p for record in records for p in record.raw)
     if pooled is not None:
         return pooled
     spec = UnitParams(
@@ -58,7 +59,7 @@ def per_sample_sigmas(records: Sequence[Mapping[str, Any]], plan: Any) -> cal.Ch
 
 
 def observations(
-    records: Sequence[Mapping[str, Any]],
+    records: Sequence[MeasurementRecord],
     per_sample: cal.ChannelSigmas,
     spec: UnitSpec,
     latitude: float,
@@ -69,13 +70,13 @@ def observations(
 
     return [
         cal.CalibrationObservation(
-            raw=evaluate.raw_means(record["raw"]),
-            azimuth_deg=record["truth"]["azimuth_deg"],
-            pitch_deg=record["truth"]["pitch_deg"],
-            roll_deg=record["truth"]["roll_deg"],
+            raw=evaluate.raw_means(record.raw),
+            azimuth_deg=record.truth["azimuth_deg"],
+            pitch_deg=record.truth["pitch_deg"],
+            roll_deg=record.truth["roll_deg"],
             latitude_deg=latitude,
             sigma=calibration_noise.position_mean_sigmas(
-                per_sample, record["raw"][0]["samples"], spec
+                per_sample, record.raw[0]["samples"], spec
             ),
         )
         for record in records
@@ -90,7 +91,7 @@ def run(seq: Sequencer) -> None:
 
     session = seq.sessions[0]
     unit = seq.unit(session.slot)
-    records = [m for m in unit.measurements if m["step"] == "orientation" and m["raw"]]
+    records = [m for m in unit.measurements if m.step == "orientation" and m.raw]
     if not records:
         raise RunAborted("calibrate: no RAW data was collected")
     per_sample = per_sample_sigmas(records, seq.plan)
@@ -100,7 +101,7 @@ def run(seq: Sequencer) -> None:
     except cal.GeometryError as exc:
         raise BadInput(f"plan {seq.plan.name!r}: orientations: {exc}") from None
     type_b = calibration_noise.MuTypeB.of(
-        session.seating_sigma_deg, [record["table"]["azimuth_deg"] for record in records]
+        session.seating_sigma_deg, [record.table["azimuth_deg"] for record in records]
     )
     document: dict[str, Any] = {
         "serial": unit.serial,
@@ -111,7 +112,7 @@ def run(seq: Sequencer) -> None:
         "channel_sigmas": dataclasses.asdict(observed[0].sigma),
         "channel_sample_sigmas": dataclasses.asdict(per_sample),
         "slow_noise_stated": calibration_noise.stated_slow_noise(seq.plan.unit_spec),
-        "calibration_before": records[-1]["calibration"],
+        "calibration_before": records[-1].calibration,
         "written": None,
     }
     if not result.eta_separable:

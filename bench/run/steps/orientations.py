@@ -133,15 +133,15 @@ def _max_abs(key: str) -> Callable[[Judging], float | None]:
 
 def _firmware_gap(j: Judging) -> float | None:
     gaps = [
-        m["error"]["firmware_arithmetic_deg"]
+        m.error["firmware_arithmetic_deg"]
         for m in j.unit.measurements
-        if m["error"]["firmware_arithmetic_deg"] is not None
+        if m.error["firmware_arithmetic_deg"] is not None
     ]
     return max(gaps) if gaps else None
 
 
 def _latitude_gap(j: Judging) -> float:
-    used = [m["measured"]["latitude_deg"] for m in acceptance.judged(j.unit.measurements)]
+    used = [m.measured["latitude_deg"] for m in acceptance.judged(j.unit.measurements)]
     return max(abs(value - j.latitude_deg) for value in used)
 
 
@@ -253,7 +253,7 @@ def azimuth_checks(plan: Any, unit: UnitState) -> list[c.Check]:
 def _valid_results(unit: UnitState, limits: Any) -> c.Check:
     invalid = acceptance.invalid_results(unit.measurements)
     named = "; ".join(
-        f"orientation {m['orientation_index']}: {', '.join(m['measured']['flags']) or 'no flag'}"
+        f"orientation {m.orientation_index}: {', '.join(m.measured['flags']) or 'no flag'}"
         for m in invalid
     )
     return c.check_limit(
