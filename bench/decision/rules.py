@@ -55,6 +55,12 @@ class AccuracyLimits:
     mean_deg: float
     max_abs_deg: float
     confidence: float
+    # The mean's bound may have its own confidence (a sequential design's); None: the same.
+    mean_confidence: float | None = None
+
+    @property
+    def mean_bound_confidence(self) -> float:
+        return self.confidence if self.mean_confidence is None else self.mean_confidence
 
     @classmethod
     def from_plan(cls, limits: Any, mean_deg: float | None = None) -> AccuracyLimits:
@@ -109,7 +115,10 @@ class Summary:
     mean_bound: NDArray[np.floating[Any]]
 
 
-def summary_statistics(errors: ArrayLike, confidence: float) -> Summary:
+def summary_statistics(
+    errors: ArrayLike, confidence: float, mean_confidence: float | None = None
+) -> Summary:
+    """The statistics; the mean's bound at `mean_confidence` if given, else at `confidence`."""
     values = np.asarray(errors, dtype=np.float64)
     n = values.shape[-1]
     if n == 0:
@@ -121,7 +130,9 @@ def summary_statistics(errors: ArrayLike, confidence: float) -> Summary:
         mean=mean,
         max_abs=np.max(np.abs(values), axis=-1),
         rms_bound=rms * rms_bound_factor(n, confidence),
-        mean_bound=mean_abs_upper_bound(values, confidence),
+        mean_bound=mean_abs_upper_bound(
+            values, confidence if mean_confidence is None else mean_confidence
+        ),
     )
 
 
@@ -149,14 +160,18 @@ def _worst(codes: Mapping[str, IntArray]) -> IntArray:
     return np.maximum.reduce(list(codes.values()))
 
 
+def _statistics(errors: ArrayLike, limits: AccuracyLimits) -> Summary:
+    return summary_statistics(errors, limits.confidence, limits.mean_bound_confidence)
+
+
 def guarded_codes(errors: ArrayLike, limits: AccuracyLimits) -> IntArray:
     """The guarded rule's Decision for each row of errors (..., n)."""
-    return _worst(_check_codes(summary_statistics(errors, limits.confidence), limits, proven=True))
+    return _worst(_check_codes(_statistics(errors, limits), limits, proven=True))
 
 
 def simple_codes(errors: ArrayLike, limits: AccuracyLimits) -> IntArray:
     """The simple rule's Decision (pass or fail) for each row of errors (..., n)."""
-    return _worst(_check_codes(summary_statistics(errors, limits.confidence), limits, proven=False))
+    return _worst(_check_codes(_statistics(errors, limits), limits, proven=False))
 
 
 def rule_codes(rule: str, errors: ArrayLike, limits: AccuracyLimits) -> IntArray:
@@ -185,7 +200,7 @@ def _result(
     if values.ndim != 1:
         raise ValueError("one unit's errors are a 1-d series")
     proven = rule == "guarded"
-    stats = summary_statistics(values, limits.confidence)
+    stats = _statistics(values, limits)
     codes = _check_codes(stats, limits, proven)
     estimates = {
         "azimuth_rms_deg": (stats.rms, stats.rms_bound, limits.rms_deg),

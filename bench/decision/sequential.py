@@ -14,7 +14,9 @@ ln A = ln((1 - beta) / alpha) (accept H1: fail) become two parallel lines in S:
 
 Looks come only after a complete block (balanced headings: see `bench.decision.blocks`),
 from `min_orientations` on; the plan's full list is the truncation, where the fixed-sample
-rule (`bench.decision.rules`) decides. Beside the RMS: a max error beyond its limit fails at
+rule (`bench.decision.rules`) decides. A design may set its own pass boundary at each look
+(`pass_rms_ratios`) in place of Wald's line, and the mean's bound its own confidence. Beside
+the RMS: a max error beyond its limit fails at
 any look, the mean fails when its lower bound at 1 - alpha is beyond its limit, and a pass
 also needs the fixed-sample rule's pass on the errors so far (under the guarded rule: every
 check proven). Derivation, risks and the Monte Carlo behind them: docs/decision.md.
@@ -22,6 +24,7 @@ check proven). Derivation, risks and the Monte Carlo behind them: docs/decision.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import asdict, dataclass, replace
 from enum import IntEnum
@@ -68,6 +71,12 @@ class SequentialDesign:
     # 1 - beta, because at the truncation the guarded rule alone accepts a unit at the bad
     # RMS with probability 1 - confidence (docs/decision.md).
     confidence: float | None = None
+    # The mean's bound at every look may have its own confidence; None: the one above.
+    mean_confidence: float | None = None
+    # The pass boundary at each look before the truncation, as the RMS over the limit: pass
+    # when S <= n (ratio x limit)^2 (0: no pass at that look). None: Wald's pass line.
+    # docs/decision.md derives one for the shipped plan's list, for the slowest of four units.
+    pass_rms_ratios: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not 0 < self.good_rms_ratio < self.bad_rms_ratio:
@@ -80,14 +89,35 @@ class SequentialDesign:
             raise ValueError("min_orientations must be between 1 and the full list")
         if self.rule not in RULES:
             raise ValueError(f"rule must be one of {', '.join(RULES)}, not {self.rule!r}")
-        if self.confidence is not None and not 0 < self.confidence < 1:
-            raise ValueError("confidence must be in (0, 1)")
+        for name in ("confidence", "mean_confidence"):
+            value = getattr(self, name)
+            if value is not None and not 0 < value < 1:
+                raise ValueError(f"{name} must be in (0, 1)")
+        if self.pass_rms_ratios is not None:
+            interim = len(self.looks()) - 1
+            if len(self.pass_rms_ratios) != interim:
+                raise ValueError(
+                    f"pass_rms_ratios needs one ratio for each of the {interim} looks before "
+                    f"the truncation, not {len(self.pass_rms_ratios)}"
+                )
+            if any(not 0 <= ratio < self.bad_rms_ratio for ratio in self.pass_rms_ratios):
+                raise ValueError("each pass ratio must be at least 0 and below the bad RMS")
 
     def rule_limits(self, limits: AccuracyLimits) -> AccuracyLimits:
         """The plan's limits with the confidence this design's looks use."""
-        if self.confidence is not None:
-            return replace(limits, confidence=self.confidence)
-        return replace(limits, confidence=max(limits.confidence, 1.0 - self.beta))
+        confidence = self.confidence
+        if confidence is None:
+            confidence = max(limits.confidence, 1.0 - self.beta)
+        return replace(limits, confidence=confidence, mean_confidence=self.mean_confidence)
+
+    def pass_below(self, bounds: Boundaries, rms_limit_deg: float, n: int) -> float:
+        """The pass boundary in S (deg^2) after n orientations (before the truncation).
+        Between looks (a max error looked at inside a block) the last look's ratio holds."""
+        if self.pass_rms_ratios is None:
+            return bounds.pass_below(n)
+        reached = bisect.bisect_right(self.looks(), n)
+        ratio = self.pass_rms_ratios[reached - 1] if reached else 0.0
+        return n * (ratio * rms_limit_deg) ** 2
 
     def looks(self) -> list[int]:
         """The orientation counts after which the test decides: every complete block, and
@@ -163,7 +193,7 @@ def _look(
     settle(sum_sq >= bounds.fail_above(n), Decision.FAIL, Reason.RMS_BAD)
     mean_low = mean_abs_lower_bound(errors, 1.0 - design.alpha)
     settle(mean_low > limits.mean_deg, Decision.FAIL, Reason.MEAN_BAD)
-    good = (sum_sq <= bounds.pass_below(n)) & (
+    good = (sum_sq <= design.pass_below(bounds, limits.rms_deg, n)) & (
         rule_codes(design.rule, errors, limits) == Decision.PASS
     )
     settle(good, Decision.PASS, Reason.RMS_GOOD)
@@ -223,14 +253,20 @@ def decide(errors: ArrayLike, design: SequentialDesign, limits: AccuracyLimits) 
     stats = summary_statistics(values, limits.confidence)
     sum_sq = float(np.sum(values**2))
     sequential = design.min_orientations <= n < design.full_orientations
+    pass_below = design.pass_below(bounds, limits.rms_deg, n) if sequential else None
     return PathEntry(
         orientations=n,
         sum_sq_deg2=sum_sq,
         rms_deg=float(stats.rms),
         llr=float(bounds.llr(sum_sq, n)),
-        llr_pass_below=bounds.log_b,
+        # Wald's ln B, or the llr on the design's own pass boundary where it has one.
+        llr_pass_below=(
+            bounds.log_b
+            if design.pass_rms_ratios is None or pass_below is None
+            else float(bounds.llr(pass_below, n))
+        ),
         llr_fail_above=bounds.log_a,
-        pass_below_deg2=bounds.pass_below(n) if sequential else None,
+        pass_below_deg2=pass_below,
         fail_above_deg2=bounds.fail_above(n) if sequential else None,
         mean_deg=float(stats.mean),
         mean_abs_lower_bound_deg=float(mean_abs_lower_bound(values, 1.0 - design.alpha)),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -132,3 +133,19 @@ def test_stated_consumer_risks_against_a_monte_carlo(bad_ratio: float) -> None:
     ):
         se = math.sqrt(risk * (1 - risk) / runs)
         assert abs(accepted.mean() - risk) < 3 * se
+
+
+def test_the_mean_bound_may_have_its_own_confidence() -> None:
+    # mean 0.04, std 0.0513 (n = 20): at 90 % the bound is 0.0552 (marginal); at 60 % it is
+    # 0.04 + t(0.6, 19) std / sqrt(20) = 0.0429, within. The RMS bound keeps the 90 %.
+    from scipy.stats import chi2, t
+
+    errors = 0.04 + alternating(0.05)
+    result = guarded(errors, replace(LIMITS, mean_confidence=0.6))
+    mean = next(check for check in result.checks if check.name == "azimuth_mean_deg")
+    rms = next(check for check in result.checks if check.name == "azimuth_rms_deg")
+    std = float(np.std(errors, ddof=1))
+    assert mean.bound == pytest.approx(0.04 + t.ppf(0.6, 19) * std / math.sqrt(20))
+    assert mean.outcome == "pass"
+    root_mean_square = float(np.sqrt(np.mean(errors**2)))
+    assert rms.bound == pytest.approx(root_mean_square * math.sqrt(20 / chi2.ppf(0.1, 20)))

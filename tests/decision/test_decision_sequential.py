@@ -177,3 +177,41 @@ def test_a_mean_at_its_limit_is_accepted_within_the_bonferroni_bound_of_the_look
     }
     assert accepted[0.95] <= 5 * 0.05
     assert accepted[0.95] < accepted[0.90]
+
+
+FOUR_UNITS = replace(
+    DESIGN, confidence=0.97, mean_confidence=0.95, pass_rms_ratios=(0.0, 0.47, 0.62, 0.645)
+)
+
+
+def test_a_designs_own_pass_boundary_replaces_walds_line() -> None:
+    # At 8 orientations the boundary is 8 (0.47 x 0.1)^2 = 0.017672 deg^2, not Wald's 0.0171;
+    # its llr is the normal likelihood ratio of errors exactly on it.
+    boundary = 8 * (0.47 * 0.1) ** 2
+    inside = decide(with_sum_of_squares(boundary * 0.999, 8), FOUR_UNITS, LIMITS)
+    outside = decide(with_sum_of_squares(boundary * 1.001, 8), FOUR_UNITS, LIMITS)
+    assert (inside.decision, inside.reason) == ("pass", "rms_good")
+    assert (outside.decision, outside.reason) == ("continue", "undecided")
+    assert inside.pass_below_deg2 == pytest.approx(boundary)
+    on_it = with_sum_of_squares(boundary, 8)
+    assert inside.llr_pass_below == pytest.approx(normal_llr(on_it, 0.05, 0.1))
+    assert FOUR_UNITS.rule_limits(LIMITS) == replace(LIMITS, confidence=0.97, mean_confidence=0.95)
+
+
+def test_a_pass_ratio_of_zero_allows_no_pass_at_that_look() -> None:
+    # 4 errors of 0.01 deg: far inside any RMS bound, but the design has no pass at 4.
+    entry = decide(with_sum_of_squares(4 * 0.01**2, 4), FOUR_UNITS, LIMITS)
+    assert (entry.decision, entry.pass_below_deg2) == ("continue", 0.0)
+
+
+def test_pass_ratios_must_fit_the_looks() -> None:
+    with pytest.raises(ValueError, match="4 looks before the truncation, not 3"):
+        replace(FOUR_UNITS, pass_rms_ratios=(0.0, 0.47, 0.62))
+    with pytest.raises(ValueError, match="below the bad RMS"):
+        replace(FOUR_UNITS, pass_rms_ratios=(0.0, 0.47, 0.62, 1.0))
+
+
+def test_inside_a_block_a_max_error_still_fails_under_the_designs_boundaries() -> None:
+    # The run looks at a unit inside a block when an error is beyond the max limit.
+    entry = decide(np.array([0.01, -0.02, 0.01, 0.0, 0.01, 0.4]), FOUR_UNITS, LIMITS)
+    assert (entry.decision, entry.reason) == ("fail", "max_abs")
