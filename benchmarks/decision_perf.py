@@ -40,6 +40,7 @@ from bench.decision.operating_characteristic import (  # noqa: E402
     PROCEDURES,
     average,
     oc_point,
+    proportion,
     run_procedure,
 )
 from bench.decision.rules import AccuracyLimits  # noqa: E402
@@ -64,6 +65,27 @@ SHORTEST_SAMPLE_S = 1.0
 # The motion check's sample in the plan before issue 13 (the shipped plan now samples 1 s):
 # "today's steps" are the fixed plan's as it was.
 TODAY_MOTION_SAMPLE_S = 20.0
+
+
+# A design for the slowest of four units (docs/decision.md, "A design for four units"): the
+# same good/bad RMS, alpha, beta and blocks of 4; the pass boundary at the looks after 4, 8,
+# 12 and 16 orientations as the RMS over the limit (none at 4, tight at 8 where four units
+# seldom pass together, loose at 12 and 16 where they can), the RMS bound at 97 % at every
+# look so that the truncation gives back the consumer's risk the later looks spend, and the
+# mean's bound at today's 95 %. Found by a search on other seeds, measured here.
+FOUR_UNIT_DESIGN = {
+    "confidence": 0.97,
+    "mean_confidence": 0.95,
+    "pass_rms_ratios": (0.0, 0.47, 0.62, 0.645),
+}
+# The levers one at a time beside it, for the frontier.
+LEVERS = {
+    "today: Wald lines, bounds at 95 %": {},
+    "Wald lines, RMS bound at 97 %": {"confidence": 0.97, "mean_confidence": 0.95},
+    "pass lines for four, bounds at 95 %": {"pass_rms_ratios": (0.0, 0.42, 0.57, 0.645)},
+    "pass lines for four, RMS bound at 97 % (adopted)": FOUR_UNIT_DESIGN,
+    "same, mean bound at 92.5 %": {**FOUR_UNIT_DESIGN, "mean_confidence": 0.925},
+}
 
 
 def plan_setting(block_size: int = 4) -> tuple:
@@ -289,6 +311,77 @@ def alternative_blocks(block_size: int, rng: np.random.Generator) -> dict:
     }
 
 
+def lever_figures(design, blocks, plan, profile, error_model, limits, rng) -> dict:
+    """One design's declared risks, its mean risk and its batch time, on fresh draws."""
+    points = {}
+    for ratio in (0.5, 1.0, 1.2):
+        rms = ratio * limits.rms_deg
+        for model, errors in (
+            ("heading_dependent", error_model.draw(rng, RUNS, rms)),
+            ("independent", independent_errors(rng, RUNS, design.full_orientations, rms)),
+        ):
+            accepted, used = run_procedure(errors, PROCEDURES[0], design, limits)
+            points[f"{model}_at_{ratio}"] = {
+                "p_accept": proportion(accepted),
+                "average_orientations": average(used),
+            }
+    biased = error_model.draw(rng, RUNS, OTHER_RMS_RATIO * limits.rms_deg) + limits.mean_deg
+    accepted, _ = run_procedure(biased, PROCEDURES[0], design, limits)
+    batch = batches(plan, profile, design, blocks, error_model, limits, rng)
+    return {
+        **points,
+        "bias_at_mean_limit_accepted": proportion(accepted),
+        "units_per_hour": batch["sequential_guarded_shortest_steps"]["units_per_hour"],
+        "batch_orientations": batch["sequential_guarded_shortest_steps"]["batch_orientations"],
+    }
+
+
+def declared_goals_met(figures: dict, full: int) -> bool:
+    """The declared risks and issue 13's goals, on the heading-dependent model."""
+    good = figures["heading_dependent_at_0.5"]
+    return (
+        1.0 - good["p_accept"]["value"] <= 0.01
+        and good["average_orientations"]["value"] <= 0.60 * full
+        and figures["heading_dependent_at_1.0"]["p_accept"]["value"] <= 0.05
+        and figures["heading_dependent_at_1.2"]["p_accept"]["value"] <= 0.05
+    )
+
+
+def four_units(plan, profile, design, blocks, error_model, limits, rng) -> dict:
+    """The design for four units: its curve, its mean check and batch time, and the
+    frontier of the levers (units per hour against the risks each costs)."""
+    adopted = replace(design, **FOUR_UNIT_DESIGN)
+    curve = []
+    for ratio in RATIOS:
+        errors = error_model.draw(rng, RUNS, ratio * limits.rms_deg)
+        point = oc_point(errors, adopted, limits)
+        curve.append({"rms_ratio": ratio, "sequential_guarded": point["sequential_guarded"]})
+    frontier = []
+    for name, lever in LEVERS.items():
+        figures = lever_figures(
+            replace(design, **lever), blocks, plan, profile, error_model, limits, rng
+        )
+        frontier.append(
+            {
+                "design": name,
+                **{k: list(v) if isinstance(v, tuple) else v for k, v in lever.items()},
+                **figures,
+                "declared_goals_met": declared_goals_met(figures, design.full_orientations),
+                "units_per_hour_goal_met": figures["units_per_hour"]["value"] >= 8.0,
+            }
+        )
+    return {
+        "design": {**adopted.__dict__, "looks": adopted.looks()},
+        "pass_below_deg2": {
+            n: adopted.pass_below(wald_boundaries(adopted, limits.rms_deg), limits.rms_deg, n)
+            for n in adopted.looks()[:-1]
+        },
+        "operating_characteristic_heading_dependent": curve,
+        "batch": batches(plan, profile, adopted, blocks, error_model, limits, rng),
+        "frontier": frontier,
+    }
+
+
 def mean_check(design, error_model, limits, rng) -> dict:
     """A constant bias (north offset, mounting) on top of a good unit's other errors: what
     the mean check with its t-based bound accepts, against the bias over the mean limit."""
@@ -348,6 +441,7 @@ def main() -> None:
         "looks_at_plan_confidence": confidence_sensitivity(design, error_model, limits, rng),
         "batch": batches(plan, profile, design, blocks, error_model, limits, rng),
         "alternative_block_size_2": alternative_blocks(2, rng),
+        "four_unit_design": four_units(plan, profile, design, blocks, error_model, limits, rng),
     }
     report["wall_s"] = round(time.monotonic() - started, 2)
     OUTPUT.parent.mkdir(parents=True, exist_ok=True)
@@ -371,6 +465,14 @@ def main() -> None:
                     f"{label}{name}: {figures['batch_minutes']['value']:.1f} min, "
                     f"{figures['units_per_hour']['value']:.2f} units/h"
                 )
+    for lever in report["four_unit_design"]["frontier"]:
+        print(
+            f"{lever['design']}: {lever['units_per_hour']['value']:.2f} units/h, producer "
+            f"{1 - lever['heading_dependent_at_0.5']['p_accept']['value']:.4f}, accept at 1.0 "
+            f"{lever['heading_dependent_at_1.0']['p_accept']['value']:.4f}, at 1.2 "
+            f"{lever['heading_dependent_at_1.2']['p_accept']['value']:.4f}, bias at limit "
+            f"{lever['bias_at_mean_limit_accepted']['value']:.4f}"
+        )
     print(f"wrote {OUTPUT.relative_to(ROOT)} in {report['wall_s']} s")
 
 
