@@ -72,11 +72,13 @@ TODAY_MOTION_SAMPLE_S = 20.0
 # 12 and 16 orientations as the RMS over the limit (none at 4, tight at 8 where four units
 # seldom pass together, loose at 12 and 16 where they can), the RMS bound at 97 % at every
 # look so that the truncation gives back the consumer's risk the later looks spend, and the
-# mean's bound at today's 95 %. Found by a search on other seeds, measured here.
+# mean's bound at today's 95 %. Found by a search on other seeds, measured here; the shipped
+# acceptance plan's [decision] declares it, and it is read from there.
+_SHIPPED = load_plan(PLAN).decision
 FOUR_UNIT_DESIGN = {
-    "confidence": 0.97,
-    "mean_confidence": 0.95,
-    "pass_rms_ratios": (0.0, 0.47, 0.62, 0.645),
+    "confidence": _SHIPPED.confidence,
+    "mean_confidence": _SHIPPED.mean_confidence,
+    "pass_rms_ratios": tuple(_SHIPPED.pass_rms_ratios or ()),
 }
 # The levers one at a time beside it, for the frontier.
 LEVERS = {

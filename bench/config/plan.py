@@ -182,6 +182,12 @@ class DecisionSection(StrictModel):
     min_orientations: int = Field(default=4, ge=1)
     # The confidence of the bounds at the sequential looks; None: max(plan's, 1 - beta).
     confidence: float | None = Field(default=None, gt=0, lt=1)
+    # The mean's bound may have its own confidence; None: the one above.
+    mean_confidence: float | None = Field(default=None, gt=0, lt=1)
+    # The pass boundary at each look before the truncation, as the RMS over the limit (0: no
+    # pass there); None: Wald's pass line. Used only where the station reaches the plan's
+    # whole list: the ratios were designed for its looks (docs/decision.md).
+    pass_rms_ratios: list[Annotated[float, Field(ge=0)]] | None = None
     # How many times an orientation whose result is not VALID is measured again.
     invalid_retries: int = Field(default=1, ge=0, le=10)
 

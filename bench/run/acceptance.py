@@ -33,7 +33,7 @@ def design_for(plan: Any, orientations: int) -> SequentialDesign:
     (the reachable list; with repeats, each repeat is another error of the series)."""
     section = plan.decision
     full = orientations * plan.repeats
-    return SequentialDesign(
+    design = SequentialDesign(
         full_orientations=full,
         good_rms_ratio=section.good_rms_ratio,
         bad_rms_ratio=section.bad_rms_ratio,
@@ -43,7 +43,14 @@ def design_for(plan: Any, orientations: int) -> SequentialDesign:
         min_orientations=min(section.min_orientations, full),
         rule=section.rule,
         confidence=section.confidence,
+        mean_confidence=section.mean_confidence,
     )
+    ratios = section.pass_rms_ratios
+    if ratios is None or len(ratios) != len(design.looks()) - 1:
+        # Boundaries designed for the plan's looks do not carry over to a shorter list (a
+        # station without tilt axes): there the test is Wald's, whose risks hold for any.
+        return design
+    return replace(design, pass_rms_ratios=tuple(ratios))
 
 
 def blocks_of(plan: Any, orientations: Sequence[A]) -> list[list[A]]:
@@ -185,6 +192,7 @@ def decision_record(
     stopped: Mapping[str, Any] | None,
 ) -> dict[str, Any]:
     """The unit's `decision` in the report: the rule, the design, the path and why it stopped."""
+    looks = design.rule_limits(accuracy_limits(plan))
     return {
         "rule": plan.decision.rule,
         "sequential": plan.decision.sequential,
@@ -196,7 +204,9 @@ def decision_record(
             "beta": design.beta,
             "block_size": design.block_size,
             "min_orientations": design.min_orientations,
-            "confidence": design.rule_limits(accuracy_limits(plan)).confidence,
+            "confidence": looks.confidence,
+            "mean_confidence": looks.mean_bound_confidence,
+            "pass_rms_ratios": list(design.pass_rms_ratios or []) or None,
         },
         "path": [_finite(entry.as_dict()) for entry in path],
         "stopped": dict(stopped) if stopped is not None else None,

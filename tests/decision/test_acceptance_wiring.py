@@ -3,6 +3,7 @@ against hand-built measurement records (the shapes the sequencer journals)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ from bench.config.plan import load_plan
 from bench.decision.rules import guarded
 from bench.decision.sequential import decide
 from bench.run import acceptance
+from bench.run.records import MeasurementRecord
 from bench.run.sequencer import table_moved
 from bench.run.state import UnitState
 from bench.run.verdict import unit_checks, unit_statistics
@@ -18,15 +20,32 @@ from bench.run.verdict import unit_checks, unit_statistics
 PLANS = Path(__file__).resolve().parents[2] / "fixtures" / "plans"
 
 
-def record(index: int, error: float | None, flags: list[str], **marks: object) -> dict:
-    return {
-        "step": "orientation",
-        "orientation_index": index,
-        "repeat": 0,
-        "measured": {"flags": flags},
-        "error": {"azimuth_deg": error},
-        **marks,
-    }
+LEVEL = {"azimuth_deg": 0.0, "pitch_deg": 0.0, "roll_deg": 0.0}
+
+
+def record(index: int, error: float | None, flags: list[str], **marks: object) -> MeasurementRecord:
+    """An orientation's record with what the decision reads; the rest is placeholder."""
+    return MeasurementRecord(
+        index=0,
+        step="orientation",
+        orientation_index=index,
+        orientation=LEVEL,
+        repeat=0,
+        slot=0,
+        serial="",
+        started="",
+        finished="",
+        result_id=0,
+        table=LEVEL,
+        truth=LEVEL,
+        measured={"flags": flags},
+        reference=None,
+        error={"azimuth_deg": error},
+        predicted={},
+        raw=None,
+        calibration=None,
+        **marks,  # type: ignore[arg-type]
+    )
 
 
 def test_judged_takes_the_latest_valid_still_result_per_orientation() -> None:
@@ -46,14 +65,15 @@ def test_judged_takes_the_latest_valid_still_result_per_orientation() -> None:
 def test_a_series_cut_short_by_invalid_results_gets_the_fixed_sample_rule_at_the_end() -> None:
     plan = load_plan(PLANS / "acceptance.toml")
     design = acceptance.design_for(plan, 20)
-    # 19 of 20 results of RMS 0.07 deg: between the SPRT's lines at 19 (S = 0.093 deg^2,
-    # pass below 0.068, fail above 0.118), so only the fixed-sample rule can decide.
-    errors = [0.07, -0.07] * 9 + [0.07]
+    # 19 of 20 results of RMS 0.068 deg: between the test's lines at 19 (S = 0.088 deg^2,
+    # pass below 0.079 (the last look's 0.645 x limit), fail above 0.118), so only the
+    # fixed-sample rule can decide.
+    errors = [0.068, -0.068] * 9 + [0.068]
     assert decide(errors, design, acceptance.accuracy_limits(plan)).decision == ("continue")
     entry = acceptance.look(plan, design, errors, last_block=True)
     limits = design.rule_limits(acceptance.accuracy_limits(plan))
     assert (entry.reason, entry.decision) == ("truncation", guarded(errors, limits).outcome)
-    assert entry.decision == "pass"  # bound 1.37 x 0.07 = 0.096 deg, the mean's 0.032
+    assert entry.decision == "pass"  # the 97 % bound 1.44 x 0.068 = 0.098 deg, the mean's 0.031
 
 
 def test_the_shipped_plan_splits_into_five_balanced_blocks() -> None:
@@ -83,11 +103,15 @@ def test_latitude_used_and_valid_results_checks_from_the_records() -> None:
     unit's own and cannot see a wrong one), and every invalid result named."""
     plan = load_plan(PLANS / "quick.toml")
 
-    def full(index: int, error: float | None, flags: list[str], latitude: float) -> dict:
+    def full(
+        index: int, error: float | None, flags: list[str], latitude: float
+    ) -> MeasurementRecord:
         m = record(index, error, flags)
-        m["measured"]["latitude_deg"] = latitude
-        m["error"] |= {"pitch_deg": 0.0, "roll_deg": 0.0, "firmware_arithmetic_deg": 1e-6}
-        return m
+        return replace(
+            m,
+            measured={**m.measured, "latitude_deg": latitude},
+            error={**m.error, "pitch_deg": 0.0, "roll_deg": 0.0, "firmware_arithmetic_deg": 1e-6},
+        )
 
     unit = UnitState(0, "pty")
     unit.measurements = [
