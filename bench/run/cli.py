@@ -5,10 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from bench.defaults import FIXTURES  # noqa: F401  (bench.station.cli imports it from here)
 from bench.run.cli_options import (
     DEFAULT_PLAN,
-    EMULATOR_STATION,  # noqa: F401  (bench.station.cli imports it from here)
     CommandParser,
     add_station_options,
     finish,
@@ -16,9 +14,6 @@ from bench.run.cli_options import (
 )
 from bench.run.session import Bench, run_session
 from bench.run.signals import stop_signals_raise
-
-# bench.station.cli's name for the shared parser.
-_Parser = CommandParser
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,7 +34,7 @@ from bench.run import steps as registry
 from bench.run.checks import run_verdict
 from bench.run.emulated import emulator_for
 from bench.run.identity import ScannedSerialGuard, check_scanned_serials, scanned_serials
-from bench.run.journal import Journal, JournaledState, read_journal
+from bench.run.journal import JOURNAL_NAME, Journal, JournaledState, read_journal
 from bench.run.observer import ObserverGroup, RunObserver
 from bench.run.outputs import build_observers, write_outputs
 from bench.run.preflight import check_plan_fits_table
@@ -236,8 +236,12 @@ def _read_inputs(options: RunOptions) -> _Inputs:
     resume_state: RunState | None = None
     if options.resume is not None:
         resume_state = RunState()
-        for entry in read_journal(options.resume):
-            resume_state.apply(entry)
+        for number, entry in enumerate(read_journal(options.resume), start=1):
+            try:
+                resume_state.apply(entry)
+            except (ValueError, KeyError) as exc:  # edited, or written by another version
+                what = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
+                raise BadInput(f"{options.resume / JOURNAL_NAME}: line {number}: {what}") from None
         options = _resume_options(options, resume_state)
     plan = load_plan(options.plan_path)
     station = resolved_station(options)

@@ -19,8 +19,9 @@ from pathlib import Path
 
 from bench.config.plan import load_plan
 from bench.config.station import load_station
+from bench.defaults import FIXTURES
 from bench.errors import BadInput
-from bench.run.cli import DEFAULT_PLAN, EMULATOR_STATION, FIXTURES, _Parser
+from bench.run.cli_options import DEFAULT_PLAN, EMULATOR_STATION, CommandParser
 from bench.station.emulated import (
     EmulatorProcess,
     start_emulator_process,
@@ -35,7 +36,7 @@ LOOPBACK = ("127.0.0.1", "::1", "localhost")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="northbench station", description=__doc__)
+    parser = CommandParser(prog="northbench station", description=__doc__)
     parser.add_argument("--station", type=Path, help="station file (with --emulate: its template)")
     parser.add_argument("--emulate", action="store_true", help="one emulated table and its units")
     parser.add_argument("--profile", type=Path, action="append", default=[], help="unit profile")

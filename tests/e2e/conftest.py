@@ -17,13 +17,13 @@ def bench_run(tmp_path: Path) -> Callable[..., tuple[int, dict, Path]]:
     """Run `northbench run` with the emulator; returns exit code, report and run folder."""
 
     def run(
-        *args: str, plan: str = "acceptance.toml", command: str = "run"
+        *args: str, plan: str | Path = "acceptance.toml", command: str = "run"
     ) -> tuple[int, dict, Path]:
         out = tmp_path / "reports"
         code = main(
             [
                 command,
-                str(PLANS / plan),
+                str(PLANS / plan),  # an absolute path stays itself
                 "--emulate",
                 "--time-scale",
                 E2E_TIME_SCALE,

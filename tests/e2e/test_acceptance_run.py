@@ -10,6 +10,8 @@ from __future__ import annotations
 import pytest
 from e2e_helpers import PLANS, STATIONS, UNITS, check
 
+from tests.reliability.bench_setup import at_high_time_scale
+
 pytestmark = pytest.mark.e2e
 
 
@@ -99,10 +101,12 @@ def test_selftest_fail_unit_fails_on_self_test_with_the_fault_named(bench_run):
     assert "REBALANCE" in self_test["detail"]
 
 
-def test_four_units_on_one_table_each_get_their_own_verdict(bench_run):
+def test_four_units_on_one_table_each_get_their_own_verdict(bench_run, tmp_path):
     profiles = ["good", "drifty", "bad-index", "good"]
     args = [a for p in profiles for a in ("--profile", str(UNITS / f"{p}.toml"))]
-    code, report, _ = bench_run(*args, plan="quick.toml")
+    # Four units' first norths reach the host at once: its latency, times the time scale,
+    # is not the units' (the plan as shipped otherwise).
+    code, report, _ = bench_run(*args, plan=at_high_time_scale(PLANS / "quick.toml", tmp_path))
     assert code == 1
     verdicts = [u["verdict"] for u in sorted(report["units"], key=lambda u: u["slot"])]
     assert verdicts[0] == "pass" and verdicts[3] == "pass"

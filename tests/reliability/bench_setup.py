@@ -108,6 +108,15 @@ def write_plan(
     )
 
 
+def at_high_time_scale(plan: Path, folder: Path) -> Path:
+    """A shipped plan as it is, but for its time to first north: LIMITS' 240 s, because at
+    the tests' time scales the host's latencies count a hundred- or thousandfold (above)."""
+    document = tomllib.loads(plan.read_text(encoding="utf-8"))
+    limit = {"time_to_first_north_s": LIMITS["time_to_first_north_s"]}
+    document["limits"] = {**document.get("limits", {}), **limit}
+    return write_toml(folder / plan.name, document)
+
+
 def write_profile(path: Path, **sections: Mapping[str, Any] | str | float) -> Path:
     """The good unit, its dial at DIAL_LATITUDE_DEG, with sections or keys replaced."""
     profile: dict[str, Any] = tomllib.loads(GOOD_PROFILE.read_text(encoding="utf-8"))

@@ -183,13 +183,13 @@ def test_a_live_run_and_its_journal_rebuild_the_same_report(tmp_path: Path) -> N
     assert resumed.report()["units"][0] == unit
 
 
-def test_the_transitional_subscript_reads_fields_and_nothing_else() -> None:
+def test_a_record_is_read_by_attribute_only_and_cannot_change() -> None:
     record = measurement_from_json(golden_report()["units"][0]["measurements"][0])
-    assert record["step"] == record.step == "orientation"
-    assert record["error"]["azimuth_deg"] == record.error["azimuth_deg"]
-    with pytest.raises(KeyError):
-        record["stepp"]
-    assert not hasattr(record, "get")
+    assert record.step == "orientation"
+    with pytest.raises(TypeError):
+        record["step"]  # type: ignore[index]
+    with pytest.raises(AttributeError):
+        record.stepp  # type: ignore[attr-defined]  # noqa: B018
     with pytest.raises(AttributeError):
         record.step = "motion"  # type: ignore[misc]
 
@@ -207,3 +207,24 @@ def test_the_html_page_and_the_junit_file_read_the_report_strictly() -> None:
             RecordError, match=r"units\[1\]\.measurements\[2\]: unknown key 'tabel'"
         ):
             write(report)
+
+
+@pytest.mark.parametrize(
+    ("entry", "said"),
+    [
+        ({"kind": "header", "header": {"run_id": "r"}, "units": []}, "missing key 'command'"),
+        ({"kind": "spelt-wrong"}, "unknown journal entry kind 'spelt-wrong'"),
+    ],
+)
+def test_a_journal_that_is_not_the_records_is_bad_input_on_resume(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], entry: dict, said: str
+) -> None:
+    """`run --resume` on a journal the strict reader refuses: exit 2, one line naming the
+    journal, the line and the key, no traceback."""
+    from bench.cli import main
+
+    (tmp_path / "journal.jsonl").write_text(json.dumps(entry) + "\n")
+    assert main(["run", "--resume", str(tmp_path), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert f"{tmp_path / 'journal.jsonl'}: line 1: " in err and said in err

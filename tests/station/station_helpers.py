@@ -131,8 +131,8 @@ def running_station(out: Path, *args: str) -> Iterator[StationProcess]:
         stop_station(station)
 
 
-def emulated(*profiles: str, time_scale: int = 1000) -> list[str]:
-    args = ["--emulate", f"--time-scale={time_scale}", f"--plan={QUICK}"]
+def emulated(*profiles: str, time_scale: int = 1000, plan: Path = QUICK) -> list[str]:
+    args = ["--emulate", f"--time-scale={time_scale}", f"--plan={plan}"]
     for name in profiles:
         args.append(f"--profile={UNITS / name}.toml")
     return args

@@ -14,8 +14,10 @@ import time
 
 import pytest
 
+from tests.reliability.bench_setup import at_high_time_scale
 from tests.station.station_helpers import (
     ACCEPTANCE,
+    QUICK,
     emulated,
     emulator_station_with_prompts,
     patient_profile,
@@ -133,7 +135,8 @@ text = "Is the cable strain relief fitted?"
 buttons = ["PASS", "FAIL"]
 """
     station_file = emulator_station_with_prompts(tmp_path / "station.toml", prompts)
-    args = [*emulated("good", time_scale=1000), f"--station={station_file}"]
+    plan = at_high_time_scale(QUICK, tmp_path)
+    args = [*emulated("good", time_scale=1000, plan=plan), f"--station={station_file}"]
     with running_station(tmp_path / "out", *args) as station:
         page.goto(station.url)
         page.get_by_role("textbox", name="Operator").fill("Ben")
@@ -164,7 +167,9 @@ buttons = ["PASS", "FAIL"]
 def test_four_slots_get_four_verdicts(tmp_path, page, screenshots):
     profiles = ("good", "drifty", "bad-index", "good")
     # At the time scale of the end-to-end tests, whose verdicts these are (seed 0).
-    with running_station(tmp_path / "out", *emulated(*profiles, time_scale=300)) as station:
+    plan = at_high_time_scale(QUICK, tmp_path)
+    args = emulated(*profiles, time_scale=300, plan=plan)
+    with running_station(tmp_path / "out", *args) as station:
         page.goto(station.url)
         page.get_by_role("button", name="Start").click()
         # A good unit passes; on five orientations its RMS's confidence bound may fall just
