@@ -47,6 +47,7 @@ from pydantic_core import PydanticCustomError
 from bench.config.loader import Heading, StrictModel, load_toml
 from bench.config.prompts import Prompt
 from bench.model import UnitSpec
+from bench.orientation import Orientation
 from bench.run.steps import PLAN_STEPS, STEPS_WITH_SECTION
 
 UNIT_DEFAULT_SAMPLE_S = 50.0
@@ -64,14 +65,15 @@ Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
-class Orientation(StrictModel):
+class OrientationEntry(StrictModel):
+    """One orientation as a plan file writes it; the bench's is `bench.orientation`."""
+
     azimuth_deg: Heading
     pitch_deg: TableTilt = 0.0
     roll_deg: TableTilt = 0.0
 
-    @property
-    def is_level(self) -> bool:
-        return self.pitch_deg == 0 and self.roll_deg == 0
+    def at(self, index: int) -> Orientation:
+        return Orientation(self.azimuth_deg, self.pitch_deg, self.roll_deg, index)
 
 
 class Tilt(StrictModel):
@@ -83,10 +85,10 @@ class Grid(StrictModel):
     headings_deg: list[Heading] = Field(min_length=1)
     tilts: list[Tilt] = Field(default_factory=lambda: [Tilt()], min_length=1)
 
-    def expand(self) -> list[Orientation]:
+    def expand(self) -> list[OrientationEntry]:
         """Every heading with every tilt: headings in the outer loop, tilts in the inner."""
         return [
-            Orientation(azimuth_deg=heading, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg)
+            OrientationEntry(azimuth_deg=heading, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg)
             for heading in self.headings_deg
             for tilt in self.tilts
         ]
@@ -260,7 +262,7 @@ class Plan(StrictModel):
     # b0): "wait" for that result (kept as the interrupted measurement when the table stood
     # still at its orientation all through it), or "abort" it and measure again at once.
     after_reboot: Literal["wait", "abort"] = "wait"
-    orientations: list[Orientation] = Field(default_factory=list)
+    orientations: list[OrientationEntry] = Field(default_factory=list)
     grid: Grid | None = None
     motion: MotionStep | None = None
     tilt_alarm: TiltAlarmStep | None = None
@@ -304,12 +306,13 @@ class Plan(StrictModel):
         return round(self.sample_s * 1000)
 
     def orientation_list(self) -> list[Orientation]:
-        """The explicit orientations, then the grid's, in file order."""
-        return [*self.orientations, *(self.grid.expand() if self.grid else [])]
+        """The explicit orientations, then the grid's, in file order (`index` 0 on)."""
+        entries = [*self.orientations, *(self.grid.expand() if self.grid else [])]
+        return [entry.at(index) for index, entry in enumerate(entries)]
 
     def level_only(self) -> list[Orientation]:
         """The orientations with zero tilt: all a table without tilt axes can reach."""
-        return [orientation for orientation in self.orientation_list() if orientation.is_level]
+        return [orientation for orientation in self.orientation_list() if not orientation.tilted]
 
 
 def load_plan(path: Path) -> Plan:

@@ -30,12 +30,12 @@ from bench.instruments import (
     RateTableInstrument,
     UnitRebooted,
 )
+from bench.orientation import Orientation
 from bench.run import acceptance, evaluate
 from bench.run import steps as registry
 from bench.run.checks import Check, verdict
 from bench.run.journal import JournaledState
 from bench.run.observer import RunObserver
-from bench.run.orientation import Orientation
 from bench.run.records import MeasurementRecord
 from bench.run.state import UnitState
 from bench.run.verdict import unit_checks, unit_statistics

@@ -12,9 +12,10 @@ from typing import Any
 import pytest
 from tomlgen import toml_document
 
-from bench.config.plan import Orientation, Plan, load_plan
+from bench.config.plan import Plan, load_plan
 from bench.errors import BadInput
 from bench.model import UnitSpec
+from bench.orientation import Orientation
 
 PLANS = Path(__file__).resolve().parents[2] / "fixtures" / "plans"
 ALL_STEPS = {"power_on", "self_test", "latitude_range", "orientations", "motion", "tilt_alarm"}
@@ -56,7 +57,7 @@ def test_acceptance_plan_covers_headings_tilts_and_every_step() -> None:
     assert len(orientations) >= 12
     level_headings = sorted(o.azimuth_deg for o in plan.level_only())
     assert level_headings == [45.0 * k for k in range(8)]
-    tilted = [o for o in orientations if not o.is_level]
+    tilted = [o for o in orientations if o.tilted]
     assert tilted and max(max(abs(o.pitch_deg), abs(o.roll_deg)) for o in tilted) <= 10
     assert set(plan.steps) == ALL_STEPS and len(plan.steps) == 6
     # Power-on comes first: it is where the time to first north is measured.
@@ -116,7 +117,7 @@ def test_quick_plan_is_short() -> None:
 
 def test_calibration_plan_tilts_ten_degrees_in_eight_directions() -> None:
     plan = load_plan(PLANS / "calibration.toml")
-    tilted = [o for o in plan.orientation_list() if not o.is_level]
+    tilted = [o for o in plan.orientation_list() if o.tilted]
     assert len(tilted) >= 8 and len(plan.level_only()) == 4
     for orientation in tilted:
         assert 9.9 <= total_tilt_deg(orientation) <= 10.0 + 1e-9

@@ -6,9 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from bench.config.plan import Orientation, load_plan
+from bench.config.plan import load_plan
 from bench.decision.batch_time import StepTimes, batch_seconds, block_tour
 from bench.decision.blocks import balanced_blocks
+from bench.orientation import Orientation
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMES = StepTimes(
@@ -50,6 +51,4 @@ def test_a_block_tour_keeps_the_blocks_in_order() -> None:
     blocks = balanced_blocks(plan.orientation_list(), 4)
     tour = block_tour(blocks)
     for i, block in enumerate(blocks):
-        assert {o.model_dump_json() for o in tour[4 * i : 4 * i + 4]} == {
-            o.model_dump_json() for o in block
-        }
+        assert set(tour[4 * i : 4 * i + 4]) == set(block)

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.config.plan import Orientation, load_plan
+from bench.config.plan import load_plan
 from bench.decision.blocks import balanced_blocks
+from bench.orientation import Orientation
 
 ACCEPTANCE = Path(__file__).resolve().parents[2] / "fixtures" / "plans" / "acceptance.toml"
 
@@ -19,9 +20,7 @@ def test_the_acceptance_plan_splits_into_balanced_blocks(size: int) -> None:
     orientations = load_plan(ACCEPTANCE).orientation_list()
     blocks = balanced_blocks(orientations, size)
     assert len(blocks) == 20 // size
-    assert sorted(o.model_dump_json() for b in blocks for o in b) == sorted(
-        o.model_dump_json() for o in orientations
-    )
+    assert sorted(o.index for b in blocks for o in b) == [o.index for o in orientations]
     for block in blocks:
         assert len({(o.pitch_deg, o.roll_deg) for o in block}) == 1
         psi = np.deg2rad([o.azimuth_deg for o in block])

@@ -42,10 +42,14 @@ from protocol.messages import (
 )
 
 TOLERANCE = 0.05  # the timings hold within 5 %
+# Each interval is read from two events' arrival on the host, whose scheduling latency the
+# time scale multiplies: 5 % of the 6 s index turn at time scale 100 is 3 ms of wall time,
+# less than a shared machine guarantees. This much wall time is allowed beside the 5 %.
+HOST_LATENCY_S = 0.005
 
 
-def _near(measured: float, nominal: float) -> bool:
-    return abs(measured - nominal) <= TOLERANCE * nominal
+def _near(measured: float, nominal: float, scale: float = 100.0) -> bool:
+    return abs(measured - nominal) <= TOLERANCE * nominal + HOST_LATENCY_S * scale
 
 
 def test_power_on_sequence_follows_a5_at_time_scale_100() -> None:
@@ -181,7 +185,7 @@ def test_idle_power_off_after_30_minutes() -> None:
         time.sleep(900.0 / scale)  # half the idle time, then one command
         idle_s = link.request(GetStatus()).idle_ms / 1000
         touched = time.monotonic()
-        assert _near(idle_s, (touched - ready.received_at) * scale)
+        assert _near(idle_s, (touched - ready.received_at) * scale, scale)
         assert link.request(GetStatus()).idle_ms < idle_s * 1000 / 10  # the command reset it
         shutdown = wait_event(link, is_a(Shutdown), ready.index, timeout_s=3.0)
         assert shutdown.message.reason == ShutdownReason.AUTOMATIC and shutdown.frame.ref == 0

@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from bench.instruments import TableError
+from bench.orientation import MOTION_INDEX, Orientation
 from bench.run import checks as c
-from bench.run.orientation import MOTION_INDEX, Orientation
 from bench.run.steps.base import CheckSpec, Judging, Step
 from bench.run.steps.flags import flag_check
 
@@ -21,7 +21,7 @@ def run(seq: Sequencer) -> None:
         return
     here = seq.table_attitude()
     orientation = Orientation(
-        MOTION_INDEX, here["azimuth_deg"], here["pitch_deg"], here["roll_deg"]
+        here["azimuth_deg"], here["pitch_deg"], here["roll_deg"], index=MOTION_INDEX
     )
     seq.timeline(f"table turning at {motion.rate_dps} deg/s")
     seq.table.start_rate(motion.rate_dps)

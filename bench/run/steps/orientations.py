@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING, Any
 from bench.decision.rules import RuleResult
 from bench.decision.sequential import SequentialDesign
 from bench.errors import RunAborted
+from bench.orientation import Orientation
 from bench.run import acceptance
 from bench.run import checks as c
-from bench.run.orientation import Orientation, plan_orientations
 from bench.run.orientation_order import travel_order
 from bench.run.steps.base import CheckSpec, Judging, Step, limit_check
 
@@ -27,7 +27,7 @@ def run(seq: Sequencer) -> None:
     """The orientations block by block (balanced blocks under a sequential plan), a look
     at every undecided unit after each; the batch ends once every unit is decided."""
     plan = seq.plan
-    orientations = plan_orientations(plan)
+    orientations = plan.orientation_list()
     if not seq.table_can_tilt():
         for o in orientations:
             if o.tilted:

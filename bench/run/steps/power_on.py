@@ -8,8 +8,8 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from bench.instruments import OperationLost, PowerCame, UnitLost
+from bench.orientation import Orientation
 from bench.run import checks as c
-from bench.run.orientation import Orientation, plan_orientations
 from bench.run.steps.base import CheckSpec, Judging, Step
 from protocol.messages import message_fields
 
@@ -45,7 +45,7 @@ def first_orientation(plan: Any) -> Orientation | None:
     """Where the table stands for the power-on: the first level orientation of the plan."""
     if "orientations" not in plan.steps:
         return None
-    orientations = plan_orientations(plan)
+    orientations = plan.orientation_list()
     level = [o for o in orientations if not o.tilted] or orientations
     return level[0] if level else None
 

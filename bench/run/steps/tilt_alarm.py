@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from bench.orientation import TILT_ALARM_INDEX, Orientation
 from bench.run import checks as c
-from bench.run.orientation import TILT_ALARM_INDEX, Orientation
 from bench.run.steps.base import CheckSpec, Judging, Step
 from bench.run.steps.flags import flag_check
 
@@ -24,7 +24,7 @@ def run(seq: Sequencer) -> None:
     pending = seq.not_yet_measured("tilt_alarm")
     if pending:
         orientation = Orientation(
-            TILT_ALARM_INDEX, alarm.azimuth_deg, alarm.pitch_deg, alarm.roll_deg
+            alarm.azimuth_deg, alarm.pitch_deg, alarm.roll_deg, index=TILT_ALARM_INDEX
         )
         seq.measure_all(pending, "tilt_alarm", orientation, 0, TILT_ALARM_SAMPLE_S)
 
