@@ -94,6 +94,11 @@ class MeasurementOutcome:
     samples: list[list[dict[str, Any]]] = field(default_factory=list)
 
 
+# ICD A.5: a unit sends HELLO this soon (instrument seconds, with headroom) after its power
+# came or a RESET; before it, nothing it is sent is answered.
+HELLO_AFTER_BOOT_S = 2.0
+
+
 class TableError(RunAborted):
     """The table faulted, refused, timed out or could not be reached (exit code 3)."""
 

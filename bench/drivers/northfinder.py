@@ -30,6 +30,7 @@ from typing import Any, NoReturn
 
 from bench.drivers.port import PortOpener, fresh_capture_path
 from bench.instruments import (
+    HELLO_AFTER_BOOT_S,
     AutomaticPolicy,
     CalibrationNotStored,
     MeasurementOutcome,
@@ -47,7 +48,6 @@ from protocol.capture import CaptureWriter
 from protocol.link import EventRecord, Link, LinkClosed, LinkError, LinkTimeout, NakError
 
 # ICD A.5, instrument seconds, with headroom for a unit that is slow but within spec.
-HELLO_AFTER_RESET_S = 2.0
 SELF_TEST_REPORT_S = 75.0
 FIRST_NORTH_S = 240.0
 SELF_TEST_COMMANDED_S = 120.0
@@ -330,7 +330,7 @@ class NorthFinder:
         then) when no HELLO came, or when the unit has booted again since (a power-on
         repeated after the unit was lost in it: that power-up no longer counts)."""
         record = self._event(
-            lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, powered.cursor
+            lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_BOOT_S, powered.cursor
         )
         if record is None:
             self.notify("warn", "no HELLO after the power came; RESET, first north timed from it")
@@ -349,7 +349,7 @@ class NorthFinder:
             sent_at = time.monotonic()
             # A.6: RESET is never retransmitted; the HELLO that follows is its answer.
             self._exchange(m.Reset(), reply_optional=True)
-            record = self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_RESET_S, cursor)
+            record = self._event(lambda e, f: isinstance(e, m.Hello), HELLO_AFTER_BOOT_S, cursor)
             if record is not None:
                 return record.message, sent_at, record.index + 1
             status = self._status()

@@ -23,11 +23,13 @@ from bench import model
 from bench.angles import short_way
 from bench.errors import RunAborted
 from bench.instruments import (
+    HELLO_AFTER_BOOT_S,
     MeasurementOutcome,
     NorthFinderInstrument,
     OperationLost,
     PortReopened,
     RateTableInstrument,
+    UnitLost,
     UnitRebooted,
 )
 from bench.orientation import Orientation
@@ -361,10 +363,23 @@ class Sequencer:
         return kept
 
     def reestablish_all(self) -> None:
-        """A resumed run meets its units again, except those whose power-on is still to come."""
+        """A resumed run meets its units again, except those whose power-on is still to come.
+        A unit left idle 30 minutes while the run was away has powered itself off (A.5) and
+        answers nothing: its power is cycled through the table's coil, if the table has
+        one, and it is re-established in its new boot."""
+        from bench.run.steps.power_on import cycle_unit_power  # the power-on step's own
+
         power_on_step = "power_on" in self.plan.steps
         sessions = [s for s in self.sessions if self.powered_on(s) or not power_on_step]
-        if sessions:
+        if not sessions:
+            return
+        try:
+            self.each_unit(self.reestablish, sessions)
+        except UnitLost as silent:
+            if not self.power_control:
+                raise
+            cycle_unit_power(self, str(silent))
+            time.sleep(HELLO_AFTER_BOOT_S / self.time_scale)
             self.each_unit(self.reestablish, sessions)
 
     def powered_on(self, session: UnitSession) -> bool:
