@@ -27,7 +27,7 @@ from bench.errors import BadInput
 from bench.run import checks as c
 from bench.run.cli_options import DEFAULT_PLAN, CommandParser, add_station_options, options_from
 from bench.run.emulated import started_emulator
-from bench.run.outputs import check_lines, checks_table
+from bench.run.outputs import checks_table
 from bench.run.records import run_from_json
 from bench.run.session import (
     Bench,
@@ -36,11 +36,15 @@ from bench.run.session import (
     run_session,
 )
 from bench.run.signals import stop_signals_raise
-from bench.run.steps import calibration_data, calibration_write
+from bench.run.steps import calibration_data, calibration_write, self_test
 from bench.run.steps.calibration_data import CalibrationRun
 from bench.run.verdict import accuracy_errors
 
 CALIBRATION_PLAN = FIXTURES / "plans" / "calibration.toml"
+# A calibration run's verdict is the calibration's checks' and the self-test's: its other
+# steps measure the unit before it is calibrated, as the estimate's data (and the "before" of
+# --verify, whose acceptance run judges the unit after it).
+NOT_JUDGED = "a calibration run: the unit before its calibration is not judged (see --verify)"
 
 
 def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
@@ -58,6 +62,10 @@ def calibrate(bench: Bench, write: bool) -> dict[str, Any]:
     checks = calibration_checks(outcome)
     document["checks"] = [check.as_dict() for check in checks]
     document["verdict"] = c.verdict(checks)
+    sequencer.added_checks[sequencer.sessions[0].slot] = checks
+    sequencer.not_judged.update(
+        {name: NOT_JUDGED for name in bench.plan.steps if name != self_test.STEP.name}
+    )
     sequencer.observer.calibrated(sequencer.sessions[0].slot, document)
     return document
 
@@ -118,8 +126,6 @@ def print_calibration(document: Mapping[str, Any]) -> None:
         f"{document['mu_sigma_deg']} deg (bound {document['mu_crlb_deg']}; with type B "
         f"{mu['type_b_deg']:.5f}: +- {mu['combined_deg']} deg)"
     )
-    print("calibration checks")
-    print("\n".join(check_lines(document["checks"], detail=True)))
 
 
 def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
@@ -130,18 +136,11 @@ def calibrate_and_verify(args: argparse.Namespace, options: RunOptions) -> int:
         write_calibration_json(bench.run_dir, document)
 
     report, run_dir = run_session("calibrate", options, work)
-    # The data run measured the unit before calibration: its acceptance checks are kept for
-    # the record (the "before" of --verify), they are not the calibration's verdict.
-    print_run(
-        "data run: acceptance checks of the unit before calibration (not the calibration's "
-        "verdict)",
-        report,
-        run_dir,
-    )
     print_calibration(document)
+    print_run("calibration run", report, run_dir)
     if "refused" in document:
         print(f"eta not estimated: {document['refused']}", file=sys.stderr)
-    verdicts = {"calibration": document["verdict"]}
+    verdicts = {"calibration": report["verdict"]}
     if args.verify and not document["written"]:
         print("acceptance run after calibration: not run, nothing was written")
     elif args.verify:

@@ -1,11 +1,11 @@
 """The calibration's own checks: is the estimate as sure as the data allow, do the data fit
 the model, and does the unit hold what was written.
 
-A calibration run measures a unit before its eta and mu are known, so that run's acceptance
-checks fail by design (an uncompensated eta moves every azimuth by eta/2); they stay in the
-data run's report. These checks judge the calibration instead. Each is declared once by its
-step (bench.run.steps.calibration_data, calibration_write), judged by its rule in RULES into
-the acceptance checks' record
+A calibration run measures a unit before its eta and mu are known, so acceptance checks
+would fail it by design (an uncompensated eta moves every azimuth by eta/2); that run's
+report shows them skipped, and these checks, beside the self-test, are its verdict. Each
+is declared once by its step (bench.run.steps.calibration_data, calibration_write), judged
+by its rule in RULES into the acceptance checks' record
 (`bench.run.checks.Check`), so the console, calibration.json and the database show both alike.
 """
 

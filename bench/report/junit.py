@@ -25,11 +25,6 @@ from bench.run.records import RunRecord, UnitRecord, run_from_json
 _TAGS_COUNTED = {"failures": "failure", "errors": "error", "skipped": "skipped"}
 
 
-# A calibration's data run measures the unit as it came: its acceptance checks are kept for
-# the record and labelled so, never shown as the calibration's verdict.
-CALIBRATION_DATA_RUN = "calibration data run, not the calibration's verdict (see calibration.json)"
-
-
 def junit_tree(report: Mapping[str, Any]) -> ET.ElementTree:
     """The report (schema northbench.report/1, read strictly into its records) as a
     <testsuites> tree."""
@@ -96,27 +91,19 @@ def _unit_suite(run: RunRecord, unit: UnitRecord, plan: str, class_name: str) ->
         ("git_commit", run.bench["git_commit"] or ""),
     ):
         ET.SubElement(properties, "property", {"name": name, "value": str(value)})
-    data_run = run.command == "calibrate"
-    if data_run:
-        suite.set("name", f"{suite.get('name')}: {CALIBRATION_DATA_RUN}")
-    cases = [_testcase(check, class_name, data_run=data_run) for check in unit.checks]
+    cases = [_testcase(check, class_name) for check in unit.checks]
     suite.extend(cases)
     _count(suite, cases)
     suite.set("time", _seconds(_unit_seconds(unit)))
     return suite
 
 
-def _testcase(check: Check, class_name: str, *, data_run: bool) -> ET.Element:
+def _testcase(check: Check, class_name: str) -> ET.Element:
     # Checks are judged after the measurements, in no time of their own.
     case = ET.Element("testcase", {"classname": class_name, "name": str(check.name)})
     case.set("time", "0")
     outcome, detail = check.outcome, check.detail or ""
-    if data_run:
-        # The unit before its calibration, out of spec by definition: CI reads the
-        # calibration's own checks (calibration.json, the exit code), not these.
-        message = f"{CALIBRATION_DATA_RUN}: {outcome}"
-        ET.SubElement(case, "skipped", {"message": message})
-    elif outcome == "fail":
+    if outcome == "fail":
         failure = ET.SubElement(case, "failure", {"message": failure_message(check)})
         failure.set("type", "fail")
         failure.text = detail or None

@@ -28,8 +28,6 @@ class DatabaseWriter(RunObserver):
 
         self.db = open_results_db(target)
         self.run_id = ""
-        # The verdict the runs row gets, when not the report's (a calibration's).
-        self.verdict: str | None = None
 
     def run_started(self, header: Record) -> None:
         self.run_id = header["run_id"]
@@ -73,8 +71,8 @@ class DatabaseWriter(RunObserver):
         self.db.record_checks(self.run_id, unit.serial, unit.checks, unit.verdict)
 
     def calibrated(self, slot: int, calibration: Record) -> None:
-        """The estimate's row with its checks; the run's verdict becomes the calibration's
-        (a calibration run's acceptance checks judge the unit before it, not the run)."""
+        """The estimate's row with its checks (the run's row gets the report's verdict,
+        which in a calibration run is the calibration's)."""
         self.db.record_calibration(
             self.run_id,
             calibration["serial"],
@@ -93,12 +91,9 @@ class DatabaseWriter(RunObserver):
             written=bool(calibration["written"]),
             checks=calibration["checks"],
         )
-        self.verdict = calibration["verdict"]
 
     def run_finished(self, report: Record) -> None:
-        complete = report.get("complete") and self.verdict is not None
-        verdict = self.verdict if complete else report["verdict"]
-        self.db.finish_run(self.run_id, verdict, report["finished"])
+        self.db.finish_run(self.run_id, report["verdict"], report["finished"])
         self.db.close()
 
 

@@ -102,6 +102,9 @@ class Sequencer:
         # Checks a command judges beside the plan's own, per slot (characterize's noise
         # limits): they count in the unit's verdict like any other.
         self.added_checks: dict[int, list[Check]] = {}
+        # Steps that ran but whose checks are not this run's verdict, with the reason (a
+        # calibration's orientations are its data: the unit before it is calibrated).
+        self.not_judged: dict[str, str] = {}
         # What a command's own steps produced for it (the calibration's estimate), by name.
         self.products: dict[str, Any] = {}
         # The table is read back from the units' threads after each result.
@@ -464,7 +467,14 @@ class Sequencer:
             unit = self.unit(session.slot)
             statistics = unit_statistics(unit, plan.limits.rms_confidence)
             checks = unit_checks(
-                unit, statistics, plan, self.latitude_deg, plan.steps, skipped, ended_early
+                unit,
+                statistics,
+                plan,
+                self.latitude_deg,
+                plan.steps,
+                skipped,
+                ended_early,
+                not_judged=self.not_judged,
             )
             checks += self.added_checks.get(session.slot, [])
             fields = {

@@ -39,11 +39,15 @@ def unit_checks(
     steps: Sequence[str],
     skipped: Mapping[str, str],
     ended_early: str | None = None,
+    *,
+    not_judged: Mapping[str, str] | None = None,
 ) -> list[c.Check]:
     """Every check of the plan for one unit, in the report's order, from its `statistics`
     (`unit_statistics`). `skipped` maps a step the station could not run to the reason;
-    `ended_early` is why the run stopped, if it did."""
+    `ended_early` is why the run stopped, if it did; `not_judged` maps a step that ran but
+    is not this run's verdict to the reason (its checks are shown skipped)."""
     step_set = set(steps)
+    unjudged = not_judged or {}
 
     def missing(name: str, reason: str) -> c.Check:
         if ended_early is not None:
@@ -62,6 +66,8 @@ def unit_checks(
             continue
         if name not in step_set and not step.judged_always:
             checks += [c.skipped(spec.name, "not in the plan") for spec in judged]
+        elif name in unjudged:
+            checks += [c.skipped(spec.name, unjudged[name]) for spec in judged]
         elif step.judge is not None:
             checks += step.judge(judging)
     return checks

@@ -4,10 +4,10 @@ The bad-index profile over-rotates by a known eta with a known mu; the calibrati
 find them within its own uncertainty, that uncertainty must be as small as the geometry
 allows (the Cramer-Rao bound, computed here by the independent model of
 tests/calibration/calibration_truth.py), and the unit must pass acceptance once they are
-written. The calibration is judged by its own checks (the data run's acceptance checks fail
-by design: the unit is not calibrated yet), on the console, in calibration.json and in the
-results database; a unit that cannot store the result, or whose data do not fit the model,
-fails them.
+written. The calibration run is judged by the calibration's own checks (acceptance checks
+would fail the unit by design: it is not calibrated yet, so they are shown skipped), on the
+console, in its report, junit.xml, calibration.json and the results database; a unit that
+cannot store the result, or whose data do not fit the model, fails them.
 """
 
 from __future__ import annotations
@@ -139,21 +139,26 @@ def test_bad_index_unit_is_calibrated_written_and_then_passes(bench_run, tmp_pat
     assert checks["outlier_orientations"]["value"] == 0 and document["outliers"] == []
     written = struct.pack("<dd", document["eta_deg"], document["mu_deg"])
     assert checks["write_read_back"]["value"] == zlib.crc32(written)
-    # The data run itself failed acceptance (uncalibrated): its report keeps that, labelled.
-    (before,) = [r for r in run_reports(tmp_path / "reports") if r["command"] == "calibrate"]
-    assert before["verdict"] == "fail"
-    data_run = next((tmp_path / "reports").glob(f"*/{before['run_id']}"))
-    assert "calibration data run" in (data_run / "report.html").read_text(encoding="utf-8")
-    # CI reads junit.xml: the data run's checks are there, labelled, and fail nothing.
-    junit = ET.parse(data_run / "junit.xml").getroot()
-    suites = list(junit.iter("testsuite"))
-    assert suites and all("calibration data run" in suite.get("name") for suite in suites)
+    # The calibration run's report is judged by the calibration: the acceptance checks of
+    # the uncalibrated unit (whose azimuths are off by eta/2 = 0.15 deg) are shown skipped.
+    (run,) = [r for r in run_reports(tmp_path / "reports") if r["command"] == "calibrate"]
+    assert run["verdict"] == "pass"
+    shown = {check["name"]: check for check in run["units"][0]["checks"]}
+    assert [shown[name]["outcome"] for name in CALIBRATION_CHECKS] == ["pass"] * 5
+    assert shown["azimuth_rms_deg"]["outcome"] == "skipped"
+    assert "before its calibration is not judged" in shown["azimuth_rms_deg"]["detail"]
+    assert run["units"][0]["statistics"]["azimuth_deg"]["rms"] > 0.1  # measured all the same
+    run_dir = next((tmp_path / "reports").glob(f"*/{run['run_id']}"))
+    assert "calibration run" in (run_dir / "report.html").read_text(encoding="utf-8")
+    # CI reads junit.xml: the calibration's checks are its cases, the accuracy ones skipped.
+    junit = ET.parse(run_dir / "junit.xml").getroot()
+    cases = {case.get("name"): case for case in junit.iter("testcase")}
     assert (junit.get("failures"), junit.get("errors")) == ("0", "0")
-    assert junit.get("skipped") == junit.get("tests")
+    assert all(cases[name].find("skipped") is None for name in CALIBRATION_CHECKS)
+    assert cases["azimuth_rms_deg"].find("skipped") is not None
     console = capsys.readouterr().out.splitlines()
-    assert any(line.startswith("data run:") for line in console)
-    shown = [line.split()[:2] for line in console if line.startswith("  pass ")]
-    assert [["pass", name] for name in CALIBRATION_CHECKS] == shown[: len(CALIBRATION_CHECKS)]
+    passed = [line.split()[1] for line in console if line.split()[:1] == ["pass"]]
+    assert [name for name in passed if name in CALIBRATION_CHECKS] == CALIBRATION_CHECKS
     assert console[-1].startswith("verdict PASS  (calibration pass, acceptance after it pass)")
     # And the database holds the same checks beside the estimate.
     row, stored = stored_calibration(tmp_path / "reports")
