@@ -108,12 +108,14 @@ def write_plan(
     )
 
 
-def at_high_time_scale(plan: Path, folder: Path) -> Path:
+def at_high_time_scale(plan: Path, folder: Path, **sections: Mapping[str, Any]) -> Path:
     """A shipped plan as it is, but for its time to first north: LIMITS' 240 s, because at
-    the tests' time scales the host's latencies count a hundred- or thousandfold (above)."""
+    the tests' time scales the host's latencies count a hundred- or thousandfold (above);
+    `sections` are merged into its sections of those names."""
     document = tomllib.loads(plan.read_text(encoding="utf-8"))
     limit = {"time_to_first_north_s": LIMITS["time_to_first_north_s"]}
-    document["limits"] = {**document.get("limits", {}), **limit}
+    for name, keys in {**sections, "limits": {**sections.get("limits", {}), **limit}}.items():
+        document[name] = {**document.get(name, {}), **keys}
     return write_toml(folder / plan.name, document)
 
 

@@ -45,7 +45,9 @@ def progress_of(page, slot: int = 0) -> float:
 
 def test_pass_then_abort_and_resume_then_a_wrong_serial(tmp_path, page, screenshots):
     unit = patient_profile(tmp_path)
-    args = [*emulated(time_scale=300), f"--profile={unit}", f"--plan={ACCEPTANCE}"]
+    # The whole list, not the sequential decision: the abort must find the run still going.
+    fixed = at_high_time_scale(ACCEPTANCE, tmp_path, decision={"sequential": False})
+    args = [*emulated(time_scale=300), f"--profile={unit}", f"--plan={fixed}"]
     with running_station(tmp_path / "out", *args) as station:
         page.goto(station.url)
         expect(slot_status(page)).to_contain_text("idle")
