@@ -201,7 +201,7 @@ class Sequencer:
         orientation: Orientation,
         repeat: int,
         sample_s: float,
-    ) -> list[dict[str, Any]]:
+    ) -> list[MeasurementRecord]:
         """Move, settle, and measure with every unit at once; all are stored before returning
         (their records are returned)."""
         table = self.move(orientation)
@@ -224,7 +224,7 @@ class Sequencer:
         table: dict[str, float],
         *,
         still_since: float | None = None,
-    ) -> dict[str, Any]:
+    ) -> MeasurementRecord:
         """One measurement of one unit, stored (and returned) before returning. With the
         table still (`still_since`) the table is read back after the result: a table that
         moved meanwhile is flagged `table_moved`. After a reboot it is
@@ -238,45 +238,32 @@ class Sequencer:
             lambda: session.driver.measure(round(sample_s * 1000)),
             still_since=still_since,
         )
-        return self.store(
-            session,
-            step,
-            orientation,
-            repeat,
-            started,
-            table,
-            outcome,
-            attempts,
-            still=still_since is not None,
+        record = self.evaluate(
+            session, step, orientation, repeat, started, table, outcome, attempts
         )
+        return self.store(session, record, outcome, still=still_since is not None)
 
     def store(
         self,
         session: UnitSession,
-        step: str,
-        orientation: Orientation,
-        repeat: int,
-        started: str,
-        table: dict[str, float],
+        record: MeasurementRecord,
         outcome: MeasurementOutcome,
-        attempts: int,
         *,
         still: bool = True,
         automatic: bool = False,
     ) -> MeasurementRecord:
-        """A measurement's record, journalled and returned. With the table `still` it is read
-        back after the result: a table that moved meanwhile is flagged `table_moved`.
-        `automatic`: the unit's own power-on measurement stands for this one."""
+        """A measurement's record (`evaluate`'s, of `outcome`), journalled and returned. With
+        the table `still` it is read back after the result: a table that moved meanwhile is
+        flagged `table_moved`. `automatic`: the unit's own power-on measurement stands for
+        this one."""
         slot = session.slot
-        record = self.evaluate(
-            session, step, orientation, repeat, started, table, outcome, attempts
-        )
         if automatic:
             record = replace(record, automatic=True)
         if still:
             with self._table_lock:
                 after = self.table_attitude()
-            record = replace(record, table_after=after, table_moved=table_moved(table, after))
+            moved = table_moved(record.table, after)
+            record = replace(record, table_after=after, table_moved=moved)
         self.record("measurement", slot=slot, record=record)
         if outcome.calibration != self.unit(slot).calibration:
             self.record("unit", slot=slot, fields={"calibration": outcome.calibration})

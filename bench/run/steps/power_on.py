@@ -131,7 +131,8 @@ def _keep_automatic(
         seq.record_loss(session, "automatic result", lost)
         seq.reestablish(session)
         return
-    seq.store(session, "orientation", orientation, 0, started, table, kept, 1, automatic=True)
+    record = seq.evaluate(session, "orientation", orientation, 0, started, table, kept, 1)
+    seq.store(session, record, kept, automatic=True)
 
 
 CHECKS = (
