@@ -160,16 +160,22 @@ def required_names(record_type: type) -> tuple[str, ...]:
     return tuple(f.name for f in fields(record_type) if not f.metadata.get(_ABSENT))
 
 
-def _from_json(record_type: type[Record], document: Any, where: str) -> Record:
+def _check_keys(
+    document: Any, names: tuple[str, ...], required: tuple[str, ...], where: str
+) -> None:
+    """RecordError unless `document` is an object with only `names` and every `required`."""
     if not isinstance(document, Mapping):
         raise RecordError(f"{where}: a JSON object expected, got {type(document).__name__}")
-    names = field_names(record_type)
     unknown = [key for key in document if key not in names]
     if unknown:
         raise RecordError(f"{where}: unknown key {unknown[0]!r}")
-    missing = [key for key in required_names(record_type) if key not in document]
+    missing = [key for key in required if key not in document]
     if missing:
         raise RecordError(f"{where}: missing key {missing[0]!r}")
+
+
+def _from_json(record_type: type[Record], document: Any, where: str) -> Record:
+    _check_keys(document, field_names(record_type), required_names(record_type), where)
     values: dict[str, Any] = {}
     for f in fields(record_type):
         if f.name not in document:
@@ -211,12 +217,5 @@ def run_from_json(document: Any, where: str = "report") -> RunRecord:
 
 def header_from_json(document: Any, where: str = "header") -> JSON:
     """The journal's header entry, checked key by key like a record."""
-    if not isinstance(document, Mapping):
-        raise RecordError(f"{where}: a JSON object expected, got {type(document).__name__}")
-    unknown = [key for key in document if key not in HEADER_KEYS]
-    if unknown:
-        raise RecordError(f"{where}: unknown key {unknown[0]!r}")
-    missing = [key for key in HEADER_KEYS if key not in document]
-    if missing:
-        raise RecordError(f"{where}: missing key {missing[0]!r}")
+    _check_keys(document, HEADER_KEYS, HEADER_KEYS, where)
     return {key: document[key] for key in HEADER_KEYS}
