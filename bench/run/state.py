@@ -63,27 +63,13 @@ class UnitState:
             setattr(self, key, value)
 
     def as_report(self) -> UnitRecord:
-        """The unit's record as the report has it."""
+        """The unit's record as the report has it: its fields, lists frozen as tuples."""
         return UnitRecord(
-            slot=self.slot,
-            port=self.port,
-            serial=self.serial,
-            firmware=self.firmware,
-            capabilities=tuple(self.capabilities),
-            boot_ids=tuple(self.boot_ids),
-            verdict=self.verdict,
-            time_to_first_north_s=self.time_to_first_north_s,
-            first_north=self.first_north,
-            latitude_range=self.latitude_range,
-            measuring=self.measuring,
-            self_test=self.self_test,
-            calibration=self.calibration,
-            measurements=tuple(self.measurements),
-            statistics=self.statistics,
-            decision=self.decision,
-            checks=tuple(self.checks),
-            events=tuple(self.events),
-            link=self.link,
+            **{
+                f.name: tuple(value) if isinstance(value, list) else value
+                for f in fields(UnitRecord)
+                for value in [getattr(self, f.name)]
+            }
         )
 
 
