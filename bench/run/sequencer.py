@@ -28,6 +28,7 @@ from bench.instruments import (
     NorthFinderInstrument,
     OperationLost,
     PortReopened,
+    PowerCame,
     RateTableInstrument,
     UnitLost,
     UnitRebooted,
@@ -45,6 +46,8 @@ from protocol.messages import SENSOR_CHANNELS
 
 T = TypeVar("T")
 
+# Instrument seconds a unit stays unpowered when the bench cycles its power.
+POWER_OFF_PAUSE_S = 2.0
 # A unit that reboots, or whose port goes away, in the middle of a measurement or its power-on
 # gets this many tries at it.
 MEASUREMENT_ATTEMPTS = 3
@@ -352,13 +355,29 @@ class Sequencer:
         )
         return kept
 
+    def switch_unit_power_on(self) -> dict[int, PowerCame]:
+        """Power every unit; returns, for each slot whose power was off, its link's event
+        cursor from before and the instant of the switching: that unit boots now, and hears
+        nothing until its HELLO."""
+        off = [s for s in self.sessions if not self.table.unit_power(s.slot)]
+        at = time.monotonic()
+        booting = {s.slot: PowerCame(s.driver.event_cursor(), at) for s in off}
+        self.table.set_unit_power(True)
+        return booting
+
+    def cycle_unit_power(self, why: str) -> dict[int, PowerCame]:
+        """Off, a pause the units' supplies need, on: a real power-up with a new BOOT_ID.
+        Returns each slot's event cursor from before the power came back."""
+        self.timeline(f"unit power cycled through the table's coil: {why}")
+        self.table.set_unit_power(False)
+        time.sleep(POWER_OFF_PAUSE_S / self.time_scale)
+        return self.switch_unit_power_on()
+
     def reestablish_all(self) -> None:
         """A resumed run meets its units again, except those whose power-on is still to come.
         A unit left idle 30 minutes while the run was away has powered itself off (A.5) and
         answers nothing: its power is cycled through the table's coil, if the table has
         one, and it is re-established in its new boot."""
-        from bench.run.steps.power_on import cycle_unit_power  # the power-on step's own
-
         power_on_step = "power_on" in self.plan.steps
         sessions = [s for s in self.sessions if self.powered_on(s) or not power_on_step]
         if not sessions:
@@ -368,7 +387,7 @@ class Sequencer:
         except UnitLost as silent:
             if not self.power_control:
                 raise
-            cycle_unit_power(self, str(silent))
+            self.cycle_unit_power(str(silent))
             time.sleep(HELLO_AFTER_BOOT_S / self.time_scale)
             self.each_unit(self.reestablish, sessions)
 

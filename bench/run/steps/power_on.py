@@ -3,7 +3,6 @@ north kept; the automatic result stands for the first orientation when it can.""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -16,9 +15,6 @@ from protocol.messages import message_fields
 if TYPE_CHECKING:
     from bench.run.sequencer import Sequencer, UnitSession
 
-# Instrument seconds a unit stays unpowered when the bench cycles its power.
-POWER_OFF_PAUSE_S = 2.0
-
 
 def run(seq: Sequencer) -> None:
     if all(seq.powered_on(s) for s in seq.sessions):
@@ -26,7 +22,7 @@ def run(seq: Sequencer) -> None:
     first = first_orientation(seq.plan)
     # Where the table stood (orientation, read-back) when the units were powered.
     stood = (first, seq.move(first)) if first is not None else None
-    booting = switch_unit_power_on(seq) if seq.power_control else {}
+    booting = seq.switch_unit_power_on() if seq.power_control else {}
     try:
         seq.each_unit(lambda session: _power_on_unit(seq, session, booting, stood))
     except UnitLost as silent:
@@ -34,7 +30,7 @@ def run(seq: Sequencer) -> None:
             raise
         # A unit that powered itself off (30 idle minutes, A.5) answers nothing until
         # its power is cycled; every unit is being reset here, so the shared coil may go.
-        booting = cycle_unit_power(seq, str(silent))
+        booting = seq.cycle_unit_power(str(silent))
         seq.each_unit(
             lambda session: _power_on_unit(seq, session, booting, stood),
             [s for s in seq.sessions if not seq.powered_on(s)],
@@ -48,26 +44,6 @@ def first_orientation(plan: Any) -> Orientation | None:
     orientations = plan.orientation_list()
     level = [o for o in orientations if not o.tilted] or orientations
     return level[0] if level else None
-
-
-def switch_unit_power_on(seq: Sequencer) -> dict[int, PowerCame]:
-    """Power every unit; returns, for each slot whose power was off, its link's event
-    cursor from before and the instant of the switching: that unit boots now, and hears
-    nothing until its HELLO."""
-    off = [s for s in seq.sessions if not seq.table.unit_power(s.slot)]
-    at = time.monotonic()
-    booting = {s.slot: PowerCame(s.driver.event_cursor(), at) for s in off}
-    seq.table.set_unit_power(True)
-    return booting
-
-
-def cycle_unit_power(seq: Sequencer, why: str) -> dict[int, PowerCame]:
-    """Off, a pause the units' supplies need, on: a real power-up with a new BOOT_ID.
-    Returns each slot's event cursor from before the power came back."""
-    seq.timeline(f"unit power cycled through the table's coil: {why}")
-    seq.table.set_unit_power(False)
-    time.sleep(POWER_OFF_PAUSE_S / seq.time_scale)
-    return switch_unit_power_on(seq)
 
 
 def _power_on_unit(
